@@ -1,0 +1,705 @@
+//! The variable table of `modelDescription/variables.toml` is the only
+//! hand-written description of the FMU interface. This crate reads it and
+//! writes everything derived from it: the Rust constants and structs the
+//! model and the FMI layer use (through `build.rs`), and `modelDescription.xml`
+//! plus the documentation's variable table (through `cargo xtask fmu`).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use toml::{Table, Value};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VarType {
+    Real,
+    Boolean,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Causality {
+    Parameter,
+    Input,
+    Output,
+}
+
+#[derive(Clone, Debug)]
+pub struct Variable {
+    pub name: String,
+    pub vr: u32,
+    pub causality: Causality,
+    pub var_type: VarType,
+    pub unit: Option<String>,
+    pub display_unit: Option<String>,
+    pub start_real: Option<f64>,
+    pub start_bool: Option<bool>,
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    /// `positive`: the value must be strictly above zero (FMI's min is inclusive).
+    pub positive: bool,
+    pub depends: Vec<String>,
+    pub description: String,
+}
+
+#[derive(Clone, Debug)]
+pub struct Unit {
+    pub name: String,
+    pub base: Option<BTreeMap<String, i64>>,
+    pub display: Vec<(String, f64)>,
+}
+
+#[derive(Clone, Debug)]
+pub struct ModelInfo {
+    pub model_identifier: String,
+    pub model_name: String,
+    pub description: String,
+    pub author: String,
+    pub version: String,
+    pub license: String,
+    pub generation_tool: String,
+    pub default_start: f64,
+    pub default_stop: f64,
+    pub default_tolerance: f64,
+    pub default_step: f64,
+    pub log_categories: Vec<(String, String)>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Table_ {
+    pub model: ModelInfo,
+    pub guid: String,
+    pub units: Vec<Unit>,
+    pub variables: Vec<Variable>,
+}
+
+pub use Table_ as VariableTable;
+
+fn req_str(t: &Table, key: &str, ctx: &str) -> Result<String, String> {
+    t.get(key)
+        .and_then(Value::as_str)
+        .map(str::to_owned)
+        .ok_or_else(|| format!("{ctx}: missing string field `{key}`"))
+}
+
+fn opt_str(t: &Table, key: &str) -> Option<String> {
+    t.get(key).and_then(Value::as_str).map(str::to_owned)
+}
+
+fn as_f64(v: &Value) -> Option<f64> {
+    match v {
+        Value::Float(f) => Some(*f),
+        Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
+fn req_f64(t: &Table, key: &str, ctx: &str) -> Result<f64, String> {
+    t.get(key)
+        .and_then(as_f64)
+        .ok_or_else(|| format!("{ctx}: missing number field `{key}`"))
+}
+
+/// 128-bit FNV-1a, enough to give every distinct interface its own GUID.
+fn fnv1a_128(data: &[u8]) -> u128 {
+    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+    let prime: u128 = 0x0000000001000000000000000000013B;
+    for &b in data {
+        h ^= b as u128;
+        h = h.wrapping_mul(prime);
+    }
+    h
+}
+
+fn guid_of(text: &str) -> String {
+    let h = fnv1a_128(text.as_bytes());
+    let s = format!("{h:032x}");
+    format!(
+        "{{{}-{}-{}-{}-{}}}",
+        &s[0..8],
+        &s[8..12],
+        &s[12..16],
+        &s[16..20],
+        &s[20..32]
+    )
+}
+
+impl VariableTable {
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let root: Table = text.parse().map_err(|e| format!("variables.toml: {e}"))?;
+        let m = root
+            .get("model")
+            .and_then(Value::as_table)
+            .ok_or("variables.toml: missing [model]")?;
+        let log_categories = m
+            .get("log_categories")
+            .and_then(Value::as_array)
+            .ok_or("[model]: missing log_categories")?
+            .iter()
+            .map(|c| {
+                let a = c
+                    .as_array()
+                    .ok_or("log category must be [name, description]")?;
+                match (
+                    a.first().and_then(Value::as_str),
+                    a.get(1).and_then(Value::as_str),
+                ) {
+                    (Some(n), Some(d)) => Ok((n.to_owned(), d.to_owned())),
+                    _ => Err("log category must be [name, description]".to_owned()),
+                }
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let model = ModelInfo {
+            model_identifier: req_str(m, "model_identifier", "[model]")?,
+            model_name: req_str(m, "model_name", "[model]")?,
+            description: req_str(m, "description", "[model]")?,
+            author: req_str(m, "author", "[model]")?,
+            version: req_str(m, "version", "[model]")?,
+            license: req_str(m, "license", "[model]")?,
+            generation_tool: req_str(m, "generation_tool", "[model]")?,
+            default_start: req_f64(m, "default_start", "[model]")?,
+            default_stop: req_f64(m, "default_stop", "[model]")?,
+            default_tolerance: req_f64(m, "default_tolerance", "[model]")?,
+            default_step: req_f64(m, "default_step", "[model]")?,
+            log_categories,
+        };
+
+        let mut units = Vec::new();
+        for u in root
+            .get("unit")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            let u = u.as_table().ok_or("[[unit]] must be a table")?;
+            let name = req_str(u, "name", "[[unit]]")?;
+            let base = match u.get("base") {
+                None => None,
+                Some(b) => {
+                    let b = b
+                        .as_table()
+                        .ok_or(format!("unit {name}: base must be a table"))?;
+                    let mut map = BTreeMap::new();
+                    for (k, v) in b {
+                        if !["kg", "m", "s", "A", "K", "mol", "cd", "rad"].contains(&k.as_str()) {
+                            return Err(format!("unit {name}: unknown base unit {k}"));
+                        }
+                        let e = v
+                            .as_integer()
+                            .ok_or(format!("unit {name}: exponent of {k} must be an integer"))?;
+                        map.insert(k.clone(), e);
+                    }
+                    Some(map)
+                }
+            };
+            let mut display = Vec::new();
+            for d in u
+                .get("display")
+                .and_then(Value::as_array)
+                .into_iter()
+                .flatten()
+            {
+                let a = d
+                    .as_array()
+                    .ok_or(format!("unit {name}: display entries are [name, factor]"))?;
+                match (a.first().and_then(Value::as_str), a.get(1).and_then(as_f64)) {
+                    (Some(n), Some(f)) => display.push((n.to_owned(), f)),
+                    _ => return Err(format!("unit {name}: display entries are [name, factor]")),
+                }
+            }
+            units.push(Unit {
+                name,
+                base,
+                display,
+            });
+        }
+
+        let mut variables: Vec<Variable> = Vec::new();
+        for (i, v) in root
+            .get("variable")
+            .and_then(Value::as_array)
+            .ok_or("variables.toml: no [[variable]]")?
+            .iter()
+            .enumerate()
+        {
+            let v = v.as_table().ok_or("[[variable]] must be a table")?;
+            let name = req_str(v, "name", "[[variable]]")?;
+            let ctx = format!("variable {name}");
+            if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                || name.starts_with(|c: char| c.is_ascii_digit())
+            {
+                return Err(format!("{ctx}: names must be identifiers"));
+            }
+            if variables.iter().any(|o| o.name == name) {
+                return Err(format!("{ctx}: defined twice"));
+            }
+            let causality = match req_str(v, "causality", &ctx)?.as_str() {
+                "parameter" => Causality::Parameter,
+                "input" => Causality::Input,
+                "output" => Causality::Output,
+                c => return Err(format!("{ctx}: unknown causality {c}")),
+            };
+            let var_type = match req_str(v, "type", &ctx)?.as_str() {
+                "Real" => VarType::Real,
+                "Boolean" => VarType::Boolean,
+                t => return Err(format!("{ctx}: unsupported type {t}")),
+            };
+            let unit = opt_str(v, "unit");
+            let display_unit = opt_str(v, "display_unit");
+            if let Some(un) = &unit {
+                let Some(u) = units.iter().find(|u| &u.name == un) else {
+                    return Err(format!("{ctx}: unit {un} is not declared"));
+                };
+                if let Some(du) = &display_unit {
+                    if !u.display.iter().any(|(n, _)| n == du) {
+                        return Err(format!("{ctx}: display unit {du} is not declared for {un}"));
+                    }
+                }
+            } else if var_type == VarType::Real {
+                return Err(format!("{ctx}: every Real needs a unit"));
+            }
+            let (start_real, start_bool) = match (var_type, v.get("start")) {
+                (VarType::Real, Some(s)) => (Some(as_f64(s).ok_or(format!("{ctx}: start"))?), None),
+                (VarType::Boolean, Some(s)) => {
+                    (None, Some(s.as_bool().ok_or(format!("{ctx}: start"))?))
+                }
+                (_, None) => (None, None),
+            };
+            let has_start = start_real.is_some() || start_bool.is_some();
+            if (causality == Causality::Output) == has_start {
+                return Err(format!(
+                    "{ctx}: inputs and parameters need a start value, outputs (calculated) must not have one"
+                ));
+            }
+            let depends = v
+                .get("depends")
+                .and_then(Value::as_array)
+                .map(|a| {
+                    a.iter()
+                        .filter_map(Value::as_str)
+                        .map(str::to_owned)
+                        .collect()
+                })
+                .unwrap_or_default();
+            let positive = match opt_str(v, "check").as_deref() {
+                None => false,
+                Some("positive") => true,
+                Some(c) => return Err(format!("{ctx}: unknown check {c}")),
+            };
+            let min = v.get("min").and_then(as_f64);
+            let max = v.get("max").and_then(as_f64);
+            if let (Some(s), Some(lo)) = (start_real, min) {
+                if s < lo {
+                    return Err(format!("{ctx}: start below min"));
+                }
+            }
+            if let (Some(s), Some(hi)) = (start_real, max) {
+                if s > hi {
+                    return Err(format!("{ctx}: start above max"));
+                }
+            }
+            variables.push(Variable {
+                name,
+                vr: (i + 1) as u32,
+                causality,
+                var_type,
+                unit,
+                display_unit,
+                start_real,
+                start_bool,
+                min,
+                max,
+                positive,
+                depends,
+                description: req_str(v, "description", &ctx)?,
+            });
+        }
+        for v in &variables {
+            for d in &v.depends {
+                match variables.iter().find(|o| &o.name == d) {
+                    Some(o) if o.causality == Causality::Input => {}
+                    _ => {
+                        return Err(format!(
+                            "variable {}: depends on {d}, which is not an input",
+                            v.name
+                        ))
+                    }
+                }
+            }
+        }
+        Ok(VariableTable {
+            model,
+            guid: guid_of(text),
+            units,
+            variables,
+        })
+    }
+
+    fn index_of(&self, name: &str) -> usize {
+        self.variables.iter().position(|v| v.name == name).unwrap() + 1
+    }
+
+    /// The FMI 2.0 co-simulation modelDescription.xml.
+    pub fn model_description_xml(&self) -> String {
+        let m = &self.model;
+        let mut x = String::new();
+        let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+        let _ = writeln!(
+            x,
+            "<!-- Generated from modelDescription/variables.toml; do not edit. -->"
+        );
+        let _ = writeln!(
+            x,
+            r#"<fmiModelDescription fmiVersion="2.0" modelName="{}" guid="{}" description="{}" author="{}" version="{}" license="{}" generationTool="{}" variableNamingConvention="flat" numberOfEventIndicators="0">"#,
+            esc(&m.model_name),
+            self.guid,
+            esc(&m.description),
+            esc(&m.author),
+            esc(&m.version),
+            esc(&m.license),
+            esc(&m.generation_tool)
+        );
+        let _ = writeln!(
+            x,
+            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">"#,
+            esc(&m.model_identifier)
+        );
+        let _ = writeln!(x, "    <SourceFiles/>");
+        let _ = writeln!(x, "  </CoSimulation>");
+        let _ = writeln!(x, "  <UnitDefinitions>");
+        for u in &self.units {
+            let _ = writeln!(x, r#"    <Unit name="{}">"#, esc(&u.name));
+            if let Some(b) = &u.base {
+                let attrs: String = b.iter().map(|(k, e)| format!(r#" {k}="{e}""#)).collect();
+                let _ = writeln!(x, "      <BaseUnit{attrs}/>");
+            }
+            for (n, f) in &u.display {
+                let _ = writeln!(
+                    x,
+                    r#"      <DisplayUnit name="{}" factor="{f:?}"/>"#,
+                    esc(n)
+                );
+            }
+            let _ = writeln!(x, "    </Unit>");
+        }
+        let _ = writeln!(x, "  </UnitDefinitions>");
+        let _ = writeln!(x, "  <LogCategories>");
+        for (n, d) in &m.log_categories {
+            let _ = writeln!(
+                x,
+                r#"    <Category name="{}" description="{}"/>"#,
+                esc(n),
+                esc(d)
+            );
+        }
+        let _ = writeln!(x, "  </LogCategories>");
+        let _ = writeln!(
+            x,
+            r#"  <DefaultExperiment startTime="{:?}" stopTime="{:?}" tolerance="{:?}" stepSize="{:?}"/>"#,
+            m.default_start, m.default_stop, m.default_tolerance, m.default_step
+        );
+        let _ = writeln!(x, "  <ModelVariables>");
+        for (i, v) in self.variables.iter().enumerate() {
+            let (causality, variability) = match (v.causality, v.var_type) {
+                (Causality::Parameter, _) => ("parameter", "fixed"),
+                (Causality::Input, VarType::Boolean) => ("input", "discrete"),
+                (Causality::Input, VarType::Real) => ("input", "continuous"),
+                (Causality::Output, VarType::Real) => ("output", "continuous"),
+                (Causality::Output, VarType::Boolean) => ("output", "discrete"),
+            };
+            let initial = match v.causality {
+                Causality::Parameter => r#" initial="exact""#,
+                Causality::Output => r#" initial="calculated""#,
+                Causality::Input => "",
+            };
+            let _ = writeln!(x, "    <!-- index {} -->", i + 1);
+            let _ = writeln!(
+                x,
+                r#"    <ScalarVariable name="{}" valueReference="{}" causality="{causality}" variability="{variability}"{initial} description="{}">"#,
+                esc(&v.name),
+                v.vr,
+                esc(&v.description)
+            );
+            match v.var_type {
+                VarType::Real => {
+                    let mut a = String::new();
+                    if let Some(u) = &v.unit {
+                        let _ = write!(a, r#" unit="{}""#, esc(u));
+                    }
+                    if let Some(u) = &v.display_unit {
+                        let _ = write!(a, r#" displayUnit="{}""#, esc(u));
+                    }
+                    if let Some(lo) = v.min {
+                        let _ = write!(a, r#" min="{lo:?}""#);
+                    }
+                    if let Some(hi) = v.max {
+                        let _ = write!(a, r#" max="{hi:?}""#);
+                    }
+                    if let Some(s) = v.start_real {
+                        let _ = write!(a, r#" start="{s:?}""#);
+                    }
+                    let _ = writeln!(x, "      <Real{a}/>");
+                }
+                VarType::Boolean => {
+                    let s = v
+                        .start_bool
+                        .map(|b| format!(r#" start="{b}""#))
+                        .unwrap_or_default();
+                    let _ = writeln!(x, "      <Boolean{s}/>");
+                }
+            }
+            let _ = writeln!(x, "    </ScalarVariable>");
+        }
+        let _ = writeln!(x, "  </ModelVariables>");
+        let _ = writeln!(x, "  <ModelStructure>");
+        let outputs: Vec<&Variable> = self
+            .variables
+            .iter()
+            .filter(|v| v.causality == Causality::Output)
+            .collect();
+        let deps_of = |v: &Variable| -> String {
+            let mut idx: Vec<usize> = v.depends.iter().map(|d| self.index_of(d)).collect();
+            idx.sort_unstable();
+            let list: Vec<String> = idx.iter().map(|i| i.to_string()).collect();
+            let kinds: Vec<&str> = idx.iter().map(|_| "dependent").collect();
+            format!(
+                r#" dependencies="{}" dependenciesKind="{}""#,
+                list.join(" "),
+                kinds.join(" ")
+            )
+        };
+        let _ = writeln!(x, "    <Outputs>");
+        for v in &outputs {
+            let _ = writeln!(
+                x,
+                r#"      <Unknown index="{}"{}/>"#,
+                self.index_of(&v.name),
+                deps_of(v)
+            );
+        }
+        let _ = writeln!(x, "    </Outputs>");
+        // No dependencies attribute here: at initialisation every output may
+        // depend on every input and parameter (the paper's p_p(0) does).
+        let _ = writeln!(x, "    <InitialUnknowns>");
+        for v in &outputs {
+            let _ = writeln!(x, r#"      <Unknown index="{}"/>"#, self.index_of(&v.name));
+        }
+        let _ = writeln!(x, "    </InitialUnknowns>");
+        let _ = writeln!(x, "  </ModelStructure>");
+        let _ = writeln!(x, "</fmiModelDescription>");
+        x
+    }
+
+    /// Rust source for `src/variables.rs` (through build.rs and include!).
+    pub fn rust_source(&self) -> String {
+        let mut r = String::new();
+        let _ = writeln!(
+            r,
+            "// Generated by build.rs from modelDescription/variables.toml; do not edit."
+        );
+        let _ = writeln!(r, "pub const GUID: &str = {:?};", self.guid);
+        let _ = writeln!(
+            r,
+            "pub const MODEL_IDENTIFIER: &str = {:?};",
+            self.model.model_identifier
+        );
+        let _ = writeln!(
+            r,
+            "pub const DEFAULT_TOLERANCE: f64 = {:?};",
+            self.model.default_tolerance
+        );
+        let cats: Vec<String> = self
+            .model
+            .log_categories
+            .iter()
+            .map(|(n, _)| format!("{n:?}"))
+            .collect();
+        let _ = writeln!(
+            r,
+            "pub const LOG_CATEGORIES: &[&str] = &[{}];",
+            cats.join(", ")
+        );
+        let _ = writeln!(r, "/// Value references, by variable name.");
+        let _ = writeln!(r, "pub mod vr {{");
+        for v in &self.variables {
+            let _ = writeln!(
+                r,
+                "    pub const {}: u32 = {};",
+                v.name.to_uppercase(),
+                v.vr
+            );
+        }
+        let _ = writeln!(r, "}}");
+
+        let _ = writeln!(r, "pub const VARIABLES: &[Variable] = &[");
+        for v in &self.variables {
+            let _ = writeln!(
+                r,
+                "    Variable {{ name: {:?}, vr: {}, var_type: VarType::{:?}, causality: Causality::{:?}, unit: {:?}, min: {}, max: {}, positive: {} }},",
+                v.name,
+                v.vr,
+                v.var_type,
+                v.causality,
+                v.unit.clone().unwrap_or_default(),
+                v.min.map_or("f64::NEG_INFINITY".to_owned(), |m| format!("{m:?}")),
+                v.max.map_or("f64::INFINITY".to_owned(), |m| format!("{m:?}")),
+                v.positive
+            );
+        }
+        let _ = writeln!(r, "];");
+
+        for (sname, causality) in [
+            ("Parameters", Causality::Parameter),
+            ("Inputs", Causality::Input),
+            ("Outputs", Causality::Output),
+        ] {
+            let vars: Vec<&Variable> = self
+                .variables
+                .iter()
+                .filter(|v| v.causality == causality)
+                .collect();
+            let _ = writeln!(r, "#[derive(Clone, Debug, PartialEq)]");
+            let _ = writeln!(r, "#[allow(non_snake_case)]");
+            let _ = writeln!(r, "pub struct {sname} {{");
+            for v in &vars {
+                let ty = match v.var_type {
+                    VarType::Real => "f64",
+                    VarType::Boolean => "bool",
+                };
+                let unit = v
+                    .unit
+                    .as_deref()
+                    .map(|u| format!(" [{u}]"))
+                    .unwrap_or_default();
+                let _ = writeln!(r, "    /// {}{unit}", v.description.replace('\n', " "));
+                let _ = writeln!(r, "    pub {}: {ty},", v.name);
+            }
+            let _ = writeln!(r, "}}");
+            let _ = writeln!(r, "impl Default for {sname} {{");
+            let _ = writeln!(r, "    fn default() -> Self {{");
+            let _ = writeln!(r, "        Self {{");
+            for v in &vars {
+                let val = match (v.var_type, v.start_real, v.start_bool) {
+                    (VarType::Real, Some(s), _) => format!("{s:?}"),
+                    (VarType::Real, None, _) => "0.0".to_owned(),
+                    (VarType::Boolean, _, Some(b)) => format!("{b}"),
+                    (VarType::Boolean, _, None) => "false".to_owned(),
+                };
+                let _ = writeln!(r, "            {}: {val},", v.name);
+            }
+            let _ = writeln!(r, "        }}");
+            let _ = writeln!(r, "    }}");
+            let _ = writeln!(r, "}}");
+            let _ = writeln!(r, "impl {sname} {{");
+            for (ty, tname) in [(VarType::Real, "f64"), (VarType::Boolean, "bool")] {
+                let fname = match ty {
+                    VarType::Real => "real",
+                    VarType::Boolean => "boolean",
+                };
+                let _ = writeln!(r, "    #[allow(clippy::match_single_binding)]");
+                let _ = writeln!(
+                    r,
+                    "    pub fn {fname}(&self, vr: u32) -> Option<{tname}> {{"
+                );
+                let _ = writeln!(r, "        match vr {{");
+                for v in vars.iter().filter(|v| v.var_type == ty) {
+                    let _ = writeln!(r, "            {} => Some(self.{}),", v.vr, v.name);
+                }
+                let _ = writeln!(r, "            _ => None,");
+                let _ = writeln!(r, "        }}");
+                let _ = writeln!(r, "    }}");
+                let _ = writeln!(r, "    #[allow(clippy::match_single_binding)]");
+                let _ = writeln!(
+                    r,
+                    "    pub fn {fname}_mut(&mut self, vr: u32) -> Option<&mut {tname}> {{"
+                );
+                let _ = writeln!(r, "        match vr {{");
+                for v in vars.iter().filter(|v| v.var_type == ty) {
+                    let _ = writeln!(r, "            {} => Some(&mut self.{}),", v.vr, v.name);
+                }
+                let _ = writeln!(r, "            _ => None,");
+                let _ = writeln!(r, "        }}");
+                let _ = writeln!(r, "    }}");
+            }
+            let _ = writeln!(r, "}}");
+        }
+        r
+    }
+
+    /// An HTML table of every variable, for documentation/index.html.
+    pub fn html_variable_table(&self) -> String {
+        let mut h = String::new();
+        for (title, c) in [
+            ("Inputs", Causality::Input),
+            ("Outputs", Causality::Output),
+            ("Parameters", Causality::Parameter),
+        ] {
+            let _ = writeln!(h, "<h3>{title}</h3>");
+            let _ = writeln!(
+                h,
+                "<table>\n<tr><th>name</th><th>vr</th><th>type</th><th>unit</th><th>display unit</th><th>start</th><th>min</th><th>max</th><th>description</th></tr>"
+            );
+            for v in self.variables.iter().filter(|v| v.causality == c) {
+                let start = match (v.start_real, v.start_bool) {
+                    (Some(s), _) => format!("{s:?}"),
+                    (_, Some(b)) => b.to_string(),
+                    _ => "(calculated)".to_owned(),
+                };
+                let min = match (v.min, v.positive) {
+                    (Some(m), true) => format!("&gt; {m:?}"),
+                    (Some(m), false) => format!("{m:?}"),
+                    _ => String::new(),
+                };
+                let _ = writeln!(
+                    h,
+                    "<tr><td><code>{}</code></td><td>{}</td><td>{:?}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    esc(&v.name),
+                    v.vr,
+                    v.var_type,
+                    esc(v.unit.as_deref().unwrap_or("")),
+                    esc(v.display_unit.as_deref().unwrap_or("")),
+                    start,
+                    min,
+                    v.max.map(|m| format!("{m:?}")).unwrap_or_default(),
+                    esc(&v.description)
+                );
+            }
+            let _ = writeln!(h, "</table>");
+        }
+        h
+    }
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TABLE: &str = include_str!("../../variables.toml");
+
+    #[test]
+    fn the_table_parses_and_references_are_unique() {
+        let t = VariableTable::parse(TABLE).unwrap();
+        let mut vrs: Vec<u32> = t.variables.iter().map(|v| v.vr).collect();
+        vrs.dedup();
+        assert_eq!(vrs.len(), t.variables.len());
+    }
+
+    #[test]
+    fn any_edit_changes_the_guid() {
+        let a = VariableTable::parse(TABLE).unwrap().guid;
+        let b = VariableTable::parse(&format!("{TABLE}\n# edit\n"))
+            .unwrap()
+            .guid;
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn undeclared_units_are_refused() {
+        let bad = TABLE.replacen("unit = \"N.m\"", "unit = \"furlong\"", 1);
+        assert!(VariableTable::parse(&bad).unwrap_err().contains("furlong"));
+    }
+}

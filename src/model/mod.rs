@@ -1,0 +1,431 @@
+//! The physics of `MODEL.md`: the seed paper's equations 1-5 with the
+//! documented completions. Nothing here knows of FMI or of the integrator:
+//! it maps parameters, inputs, discrete modes and the continuous state to
+//! derivatives, their Jacobian, event indicators and outputs.
+
+use crate::solver::{HybridSystem, Jacobian, Vector, Watch};
+use crate::variables::{Inputs, Outputs, Parameters};
+use nalgebra::SMatrix;
+
+/// Continuous states: p_p, p_s, w_s, Q_z.
+pub const NX: usize = 4;
+/// Quadratures: the energy integrals.
+pub const NQ: usize = 7;
+/// Event indicators: stiction, relief valve, pump-line and motor-line make-up.
+pub const NE: usize = 4;
+
+pub const PP: usize = 0;
+pub const PS: usize = 1;
+pub const WS: usize = 2;
+pub const QZ: usize = 3;
+
+pub const E_PUMP: usize = 0;
+pub const E_LOAD: usize = 1;
+pub const E_RELIEF: usize = 2;
+pub const E_VALVE: usize = 3;
+pub const E_LEAKAGE: usize = 4;
+pub const E_FRICTION: usize = 5;
+pub const E_MAKEUP: usize = 6;
+
+pub const EV_STICTION: usize = 0;
+pub const EV_RELIEF: usize = 1;
+pub const EV_MAKEUP_P: usize = 2;
+pub const EV_MAKEUP_S: usize = 3;
+
+pub const EVENT_NAMES: [&str; NE] = [
+    "motor stiction",
+    "relief valve",
+    "pump-line make-up valve",
+    "motor-line make-up valve",
+];
+
+/// Scales that make the states and indicators of order one; the
+/// integrator's absolute tolerances are the relative one times these.
+pub const STATE_SCALE: [f64; NX] = [1e6, 1e6, 10.0, 1e-4];
+pub const ENERGY_SCALE: f64 = 1e3;
+const PRESSURE_SCALE: f64 = 1e6;
+const SPEED_SCALE: f64 = 10.0;
+const TORQUE_SCALE: f64 = 10.0;
+
+/// The discrete state, switched only at located events.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Modes {
+    /// The motor shaft is held by stiction (w_s = 0).
+    pub stuck: bool,
+    /// p_p is above the relief valve's opening pressure.
+    pub relief_open: bool,
+    /// The pump line draws make-up oil from tank (p_p < 0).
+    pub makeup_p: bool,
+    /// The motor line draws make-up oil from tank (p_s < 0).
+    pub makeup_s: bool,
+}
+
+/// The on/off valve positions y_i in closed form: with the commands s_i
+/// constant since `t_ref`, y_i(t) = s_i + (y_i(t_ref) - s_i) exp(-(t - t_ref)/T_v).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Valves {
+    pub y_ref: [f64; 4],
+    pub t_ref: f64,
+}
+
+/// The regularised signed square root of MODEL.md item 4 and its derivative.
+pub fn orifice(x: f64, dp_t: f64) -> (f64, f64) {
+    let a = x.abs();
+    if a >= dp_t {
+        let r = a.sqrt();
+        (x.signum() * r, 0.5 / r)
+    } else {
+        let s = dp_t.sqrt();
+        let z = x / dp_t;
+        (
+            x * (5.0 - z * z) / (4.0 * s),
+            (5.0 - 3.0 * z * z) / (4.0 * s),
+        )
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    pub params: Parameters,
+    pub inputs: Inputs,
+    pub modes: Modes,
+    pub valves: Valves,
+}
+
+/// Flows and their partial derivatives at one point, shared by the
+/// right-hand side, the Jacobian and the outputs so that they cannot
+/// disagree.
+struct Flows {
+    q_p: f64,
+    dq_p_dt: f64,
+    disp: f64,
+    q_r: f64,
+    dq_r: f64,
+    q_mp: f64,
+    dq_mp: f64,
+    q_ms: f64,
+    dq_ms: f64,
+    /// Relief flow in effect, and its derivatives by p_p and by the state Q_z.
+    q_z: f64,
+    dq_z_dp: f64,
+    dq_z_dqz: f64,
+    /// Relief flow the inertial valve tends to, and its derivative by p_p.
+    q_z_target: f64,
+    dq_z_target: f64,
+}
+
+impl Model {
+    pub fn new(params: Parameters, inputs: Inputs) -> Self {
+        let y = commands(&inputs);
+        Model {
+            params,
+            inputs,
+            modes: Modes::default(),
+            valves: Valves {
+                y_ref: y,
+                t_ref: 0.0,
+            },
+        }
+    }
+
+    fn displacements(&self) -> [f64; 4] {
+        let p = &self.params;
+        [
+            p.pump1_displacement,
+            p.pump2_displacement,
+            p.pump3_displacement,
+            p.pump4_displacement,
+        ]
+    }
+
+    fn opening(&self) -> f64 {
+        self.inputs.valve_opening.clamp(0.0, 1.0)
+    }
+
+    fn inertial_relief(&self) -> bool {
+        self.params.relief_inertial && self.params.relief_time_constant > 0.0
+    }
+
+    /// Valve positions y_i and their rates at time t.
+    pub fn valve_positions(&self, t: f64) -> ([f64; 4], [f64; 4]) {
+        let s = commands(&self.inputs);
+        let tv = self.params.switching_time_constant;
+        if tv <= 0.0 {
+            return (s, [0.0; 4]);
+        }
+        let decay = (-(t - self.valves.t_ref) / tv).exp();
+        let mut y = [0.0; 4];
+        let mut dy = [0.0; 4];
+        for i in 0..4 {
+            let d = (self.valves.y_ref[i] - s[i]) * decay;
+            y[i] = s[i] + d;
+            dy[i] = -d / tv;
+        }
+        (y, dy)
+    }
+
+    /// New inputs from time t on. The valve lag is re-referenced at t under
+    /// the old commands first, so y_i stays continuous.
+    pub fn set_inputs(&mut self, t: f64, inputs: &Inputs) {
+        let (y, _) = self.valve_positions(t);
+        self.valves = Valves { y_ref: y, t_ref: t };
+        self.inputs = inputs.clone();
+    }
+
+    /// The paper's initial state (MODEL.md item 8) at time t0, with y_i = s_i.
+    pub fn initialize(&mut self, t0: f64) -> Vector<NX> {
+        self.valves = Valves {
+            y_ref: commands(&self.inputs),
+            t_ref: t0,
+        };
+        let (y, _) = self.valve_positions(t0);
+        let q_p0: f64 = self.inputs.pump_speed * dot(&y, &self.displacements());
+        let g = self.opening() * self.params.valve_conductance;
+        let p_o = self.params.relief_pressure;
+        let p_p = if q_p0 <= 0.0 {
+            0.0
+        } else if g <= 0.0 {
+            p_o
+        } else {
+            (q_p0 / g).powi(2).min(p_o)
+        };
+        let x = Vector::<NX>::from([p_p, 0.0, 0.0, 0.0]);
+        self.modes = Modes {
+            stuck: self.params.motor_displacement * x[PS] <= self.inputs.load_torque,
+            relief_open: p_p > p_o,
+            makeup_p: p_p < 0.0,
+            makeup_s: false,
+        };
+        x
+    }
+
+    fn flows(&self, t: f64, x: &Vector<NX>) -> Flows {
+        let p = &self.params;
+        let (y, dy) = self.valve_positions(t);
+        let q = self.displacements();
+        let disp = dot(&y, &q);
+        let w_p = self.inputs.pump_speed;
+        let dp_t = p.laminar_pressure;
+        let (fr, dfr) = orifice(x[PP] - x[PS], dp_t);
+        let g_r = self.opening() * p.valve_conductance;
+        let (q_mp, dq_mp) = if self.modes.makeup_p {
+            let (f, df) = orifice(-x[PP], dp_t);
+            (p.makeup_conductance * f, -p.makeup_conductance * df)
+        } else {
+            (0.0, 0.0)
+        };
+        let (q_ms, dq_ms) = if self.modes.makeup_s {
+            let (f, df) = orifice(-x[PS], dp_t);
+            (p.makeup_conductance * f, -p.makeup_conductance * df)
+        } else {
+            (0.0, 0.0)
+        };
+        let (q_z_target, dq_z_target) = if self.modes.relief_open {
+            (p.relief_gain * (x[PP] - p.relief_pressure), p.relief_gain)
+        } else {
+            (0.0, 0.0)
+        };
+        let (q_z, dq_z_dp, dq_z_dqz) = if self.inertial_relief() {
+            (x[QZ], 0.0, 1.0)
+        } else {
+            (q_z_target, dq_z_target, 0.0)
+        };
+        Flows {
+            q_p: w_p * disp,
+            dq_p_dt: w_p * dot(&dy, &q),
+            disp,
+            q_r: g_r * fr,
+            dq_r: g_r * dfr,
+            q_mp,
+            dq_mp,
+            q_ms,
+            dq_ms,
+            q_z,
+            dq_z_dp,
+            dq_z_dqz,
+            q_z_target,
+            dq_z_target,
+        }
+    }
+
+    fn capacitances(&self) -> (f64, f64) {
+        let p = &self.params;
+        (
+            p.pump_line_volume / p.bulk_modulus,
+            p.motor_line_volume / p.bulk_modulus,
+        )
+    }
+
+    pub fn stored_energy(&self, x: &Vector<NX>) -> f64 {
+        let (c_p, c_s) = self.capacitances();
+        0.5 * (self.params.motor_inertia * x[WS] * x[WS]
+            + c_p * x[PP] * x[PP]
+            + c_s * x[PS] * x[PS])
+    }
+
+    pub fn outputs(&self, t: f64, x: &Vector<NX>, e: &Vector<NQ>) -> Outputs {
+        let f = self.flows(t, x);
+        Outputs {
+            pump_pressure: x[PP],
+            motor_pressure: x[PS],
+            motor_speed: x[WS],
+            relief_flow: f.q_z,
+            pump_flow: f.q_p,
+            valve_flow: f.q_r,
+            pump_torque: x[PP] * f.disp,
+            motor_torque: self.params.motor_displacement * x[PS],
+            E_pump: e[E_PUMP],
+            E_load: e[E_LOAD],
+            E_relief: e[E_RELIEF],
+            E_valve: e[E_VALVE],
+            E_leakage: e[E_LEAKAGE],
+            E_friction: e[E_FRICTION],
+            E_stored: self.stored_energy(x),
+            efficiency: if e[E_PUMP] > 0.0 {
+                e[E_LOAD] / e[E_PUMP]
+            } else {
+                0.0
+            },
+            E_makeup: e[E_MAKEUP],
+        }
+    }
+}
+
+impl HybridSystem<NX, NQ, NE> for Model {
+    fn rhs(&self, t: f64, x: &Vector<NX>) -> (Vector<NX>, Vector<NQ>) {
+        let p = &self.params;
+        let f = self.flows(t, x);
+        let (c_p, c_s) = self.capacitances();
+        let m = self.inputs.load_torque;
+        let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
+        let dw = if self.modes.stuck {
+            0.0
+        } else {
+            (p.motor_displacement * ps - m - p.motor_viscous_friction * ws) / p.motor_inertia
+        };
+        let dqz = if self.inertial_relief() {
+            (f.q_z_target - x[QZ]) / p.relief_time_constant
+        } else {
+            0.0
+        };
+        let dx = Vector::<NX>::from([
+            (f.q_p - p.pump_leakage * pp - f.q_r - f.q_z + f.q_mp) / c_p,
+            (f.q_r - p.motor_displacement * ws - p.motor_leakage * ps + f.q_ms) / c_s,
+            dw,
+            dqz,
+        ]);
+        let de = Vector::<NQ>::from([
+            pp * f.q_p,
+            m * ws,
+            pp * f.q_z,
+            (pp - ps) * f.q_r,
+            p.pump_leakage * pp * pp + p.motor_leakage * ps * ps,
+            p.motor_viscous_friction * ws * ws,
+            pp * f.q_mp + ps * f.q_ms,
+        ]);
+        (dx, de)
+    }
+
+    fn jacobian(&self, t: f64, x: &Vector<NX>) -> Jacobian<NX, NQ> {
+        let p = &self.params;
+        let f = self.flows(t, x);
+        let (c_p, c_s) = self.capacitances();
+        let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
+        let mut j = SMatrix::<f64, NX, NX>::zeros();
+        j[(PP, PP)] = (-p.pump_leakage - f.dq_r - f.dq_z_dp + f.dq_mp) / c_p;
+        j[(PP, PS)] = f.dq_r / c_p;
+        j[(PP, QZ)] = -f.dq_z_dqz / c_p;
+        j[(PS, PP)] = f.dq_r / c_s;
+        j[(PS, PS)] = (-f.dq_r - p.motor_leakage + f.dq_ms) / c_s;
+        j[(PS, WS)] = -p.motor_displacement / c_s;
+        if !self.modes.stuck {
+            j[(WS, PS)] = p.motor_displacement / p.motor_inertia;
+            j[(WS, WS)] = -p.motor_viscous_friction / p.motor_inertia;
+        }
+        if self.inertial_relief() {
+            j[(QZ, PP)] = f.dq_z_target / p.relief_time_constant;
+            j[(QZ, QZ)] = -1.0 / p.relief_time_constant;
+        }
+        let mut jq = SMatrix::<f64, NQ, NX>::zeros();
+        jq[(E_PUMP, PP)] = f.q_p;
+        jq[(E_LOAD, WS)] = self.inputs.load_torque;
+        jq[(E_RELIEF, PP)] = f.q_z + pp * f.dq_z_dp;
+        jq[(E_RELIEF, QZ)] = pp * f.dq_z_dqz;
+        jq[(E_VALVE, PP)] = f.q_r + (pp - ps) * f.dq_r;
+        jq[(E_VALVE, PS)] = -f.q_r - (pp - ps) * f.dq_r;
+        jq[(E_LEAKAGE, PP)] = 2.0 * p.pump_leakage * pp;
+        jq[(E_LEAKAGE, PS)] = 2.0 * p.motor_leakage * ps;
+        jq[(E_FRICTION, WS)] = 2.0 * p.motor_viscous_friction * ws;
+        jq[(E_MAKEUP, PP)] = f.q_mp + pp * f.dq_mp;
+        jq[(E_MAKEUP, PS)] = f.q_ms + ps * f.dq_ms;
+        let mut fx_t = Vector::<NX>::zeros();
+        fx_t[PP] = f.dq_p_dt / c_p;
+        let mut fq_t = Vector::<NQ>::zeros();
+        fq_t[E_PUMP] = pp * f.dq_p_dt;
+        Jacobian {
+            fx_x: j,
+            fq_x: jq,
+            fx_t,
+            fq_t,
+        }
+    }
+
+    fn indicators(&self, _t: f64, x: &Vector<NX>) -> Vector<NE> {
+        let p = &self.params;
+        let stiction = if self.modes.stuck {
+            (p.motor_displacement * x[PS] - self.inputs.load_torque) / TORQUE_SCALE
+        } else {
+            x[WS] / SPEED_SCALE
+        };
+        Vector::<NE>::from([
+            stiction,
+            (x[PP] - p.relief_pressure) / PRESSURE_SCALE,
+            x[PP] / PRESSURE_SCALE,
+            x[PS] / PRESSURE_SCALE,
+        ])
+    }
+
+    fn watch(&self) -> [Watch; NE] {
+        let side = |on: bool, rising_when_on: bool| {
+            if on == rising_when_on {
+                Watch::Rising
+            } else {
+                Watch::Falling
+            }
+        };
+        [
+            // Stuck: breaks away when q_s p_s rises above M. Moving: sticks
+            // when w_s falls through zero.
+            side(self.modes.stuck, true),
+            side(self.modes.relief_open, false),
+            side(self.modes.makeup_p, true),
+            side(self.modes.makeup_s, true),
+        ]
+    }
+
+    fn switch(&mut self, k: usize, _t: f64, x: &mut Vector<NX>) {
+        match k {
+            EV_STICTION => {
+                self.modes.stuck = !self.modes.stuck;
+                if self.modes.stuck {
+                    x[WS] = 0.0;
+                }
+            }
+            EV_RELIEF => self.modes.relief_open = !self.modes.relief_open,
+            EV_MAKEUP_P => self.modes.makeup_p = !self.modes.makeup_p,
+            EV_MAKEUP_S => self.modes.makeup_s = !self.modes.makeup_s,
+            _ => {}
+        }
+    }
+}
+
+fn commands(i: &Inputs) -> [f64; 4] {
+    [i.pump1_on, i.pump2_on, i.pump3_on, i.pump4_on].map(|b| if b { 1.0 } else { 0.0 })
+}
+
+fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests;

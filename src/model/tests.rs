@@ -1,0 +1,264 @@
+use super::*;
+use crate::solver::Integrator;
+
+fn paper_model() -> Model {
+    let inputs = Inputs {
+        pump_speed: 151.42476590302803,
+        ..Inputs::default()
+    };
+    Model::new(Parameters::default(), inputs)
+}
+
+/// A small deterministic generator, so the tests need no dependency.
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+#[test]
+fn regularised_root_is_c1_at_the_transition() {
+    let dp_t = 1e4;
+    for sign in [1.0, -1.0] {
+        let x = sign * dp_t;
+        let eps = 1e-7 * dp_t;
+        let (below, d_below) = orifice(x - sign * eps, dp_t);
+        let (above, d_above) = orifice(x + sign * eps, dp_t);
+        // Across the seam the value moves by the slope times the distance.
+        let slope = orifice(x, dp_t).1;
+        assert!(
+            (above - below - sign * 2.0 * eps * slope).abs() < 1e-9 * dp_t.sqrt(),
+            "value jumps at {x}"
+        );
+        assert!(
+            (d_below - d_above).abs() < 1e-6 * d_above.abs(),
+            "slope jumps at {x}"
+        );
+        let (v, _) = orifice(x, dp_t);
+        assert!((v - sign * dp_t.sqrt()).abs() < 1e-12);
+    }
+    // Odd, monotone, and its derivative is the derivative.
+    let mut r = Lcg(7);
+    for _ in 0..1000 {
+        let x = r.range(-4.0 * dp_t, 4.0 * dp_t);
+        let (f, df) = orifice(x, dp_t);
+        assert_eq!(orifice(-x, dp_t).0, -f);
+        assert!(df > 0.0);
+        let h = 1e-6 * dp_t;
+        let fd = (orifice(x + h, dp_t).0 - orifice(x - h, dp_t).0) / (2.0 * h);
+        assert!((fd - df).abs() < 1e-6 * df, "x = {x}: {fd} vs {df}");
+    }
+}
+
+fn random_state(r: &mut Lcg) -> Vector<NX> {
+    Vector::<NX>::from([
+        r.range(-2e5, 2.5e7),
+        r.range(-2e5, 2.5e7),
+        r.range(0.0, 150.0),
+        r.range(0.0, 1e-3),
+    ])
+}
+
+fn random_model(r: &mut Lcg) -> Model {
+    let mut m = paper_model();
+    m.params.switching_time_constant = if r.next() < 0.3 { 0.0 } else { 0.02 };
+    m.params.relief_inertial = r.next() < 0.6;
+    m.inputs.valve_opening = r.range(0.05, 1.0);
+    m.inputs.load_torque = r.range(0.0, 100.0);
+    m.inputs.pump1_on = r.next() < 0.5;
+    m.inputs.pump3_on = r.next() < 0.5;
+    m.valves = Valves {
+        y_ref: [r.next(), r.next(), r.next(), r.next()],
+        t_ref: 0.0,
+    };
+    m.modes = Modes {
+        stuck: r.next() < 0.3,
+        relief_open: r.next() < 0.5,
+        makeup_p: r.next() < 0.3,
+        makeup_s: r.next() < 0.3,
+    };
+    m
+}
+
+#[test]
+fn analytic_jacobian_matches_finite_differences() {
+    let mut r = Lcg(42);
+    let mut checked = 0;
+    for _ in 0..400 {
+        let m = random_model(&mut r);
+        let x = random_state(&mut r);
+        let t = r.range(0.0, 0.05);
+        // Away from the orifice law's C1 seams, where FD is ill-defined.
+        let dp_t = m.params.laminar_pressure;
+        let seams = [x[PP] - x[PS], -x[PP], -x[PS]];
+        if seams.iter().any(|s| (s.abs() - dp_t).abs() < 0.05 * dp_t) {
+            continue;
+        }
+        checked += 1;
+        let jac = m.jacobian(t, &x);
+        let (fx, fq) = m.rhs(t, &x);
+        for c in 0..NX {
+            let h = 1e-7 * STATE_SCALE[c];
+            let (mut xp, mut xm) = (x, x);
+            xp[c] += h;
+            xm[c] -= h;
+            let (fxp, fqp) = m.rhs(t, &xp);
+            let (fxm, fqm) = m.rhs(t, &xm);
+            for row in 0..NX {
+                let fd = (fxp[row] - fxm[row]) / (2.0 * h);
+                let an = jac.fx_x[(row, c)];
+                let scale = an.abs().max(fx[row].abs() / STATE_SCALE[c]).max(1e-12);
+                assert!(
+                    (fd - an).abs() <= 1e-5 * scale,
+                    "d f{row}/d x{c}: fd {fd} analytic {an}"
+                );
+            }
+            for row in 0..NQ {
+                let fd = (fqp[row] - fqm[row]) / (2.0 * h);
+                let an = jac.fq_x[(row, c)];
+                let scale = an.abs().max(fq[row].abs() / STATE_SCALE[c]).max(1e-12);
+                assert!(
+                    (fd - an).abs() <= 1e-5 * scale,
+                    "d e{row}/d x{c}: fd {fd} analytic {an}"
+                );
+            }
+        }
+        let h = 1e-7;
+        let (fxp, fqp) = m.rhs(t + h, &x);
+        let (fxm, fqm) = m.rhs(t - h, &x);
+        for row in 0..NX {
+            let fd = (fxp[row] - fxm[row]) / (2.0 * h);
+            assert!(
+                (fd - jac.fx_t[row]).abs() <= 1e-5 * jac.fx_t[row].abs().max(1.0),
+                "d f{row}/dt"
+            );
+        }
+        for row in 0..NQ {
+            let fd = (fqp[row] - fqm[row]) / (2.0 * h);
+            assert!(
+                (fd - jac.fq_t[row]).abs() <= 1e-5 * jac.fq_t[row].abs().max(1e-3),
+                "d e{row}/dt"
+            );
+        }
+    }
+    assert!(checked > 200);
+}
+
+/// d/dt E_stored = pump power + make-up work - every loss, at any state.
+#[test]
+fn power_balance_holds_pointwise() {
+    let mut r = Lcg(3);
+    for _ in 0..500 {
+        let m = random_model(&mut r);
+        let mut x = random_state(&mut r);
+        if m.modes.stuck {
+            x[WS] = 0.0;
+        }
+        let t = r.range(0.0, 0.05);
+        let (dx, de) = m.rhs(t, &x);
+        let p = &m.params;
+        let (c_p, c_s) = (
+            p.pump_line_volume / p.bulk_modulus,
+            p.motor_line_volume / p.bulk_modulus,
+        );
+        let d_stored =
+            p.motor_inertia * x[WS] * dx[WS] + c_p * x[PP] * dx[PP] + c_s * x[PS] * dx[PS];
+        let supplied = de[E_PUMP] + de[E_MAKEUP];
+        let spent = de[E_LOAD] + de[E_RELIEF] + de[E_VALVE] + de[E_LEAKAGE] + de[E_FRICTION];
+        let scale = supplied.abs() + spent.abs() + 1.0;
+        assert!(
+            (d_stored - (supplied - spent)).abs() < 1e-9 * scale,
+            "{d_stored} vs {}",
+            supplied - spent
+        );
+    }
+}
+
+#[test]
+fn initial_state_is_the_papers() {
+    let mut m = paper_model();
+    let x = m.initialize(0.0);
+    // q_p w_p = 723e-6 m3/s and G_r = 7.23e-7: p_p(0) = 1000^2 Pa.
+    assert!((x[PP] - 1e6).abs() < 1e-6, "{}", x[PP]);
+    assert_eq!((x[PS], x[WS], x[QZ]), (0.0, 0.0, 0.0));
+    assert!(m.modes.stuck && !m.modes.relief_open);
+
+    m.inputs.valve_opening = 0.0;
+    assert_eq!(m.initialize(0.0)[PP], m.params.relief_pressure);
+    m.inputs.valve_opening = 0.05;
+    assert_eq!(
+        m.initialize(0.0)[PP],
+        m.params.relief_pressure,
+        "capped at p_o"
+    );
+    m.inputs.valve_opening = 1.0;
+    m.inputs.pump1_on = false;
+    m.inputs.pump2_on = false;
+    m.inputs.pump3_on = false;
+    m.inputs.pump4_on = false;
+    assert_eq!(m.initialize(0.0)[PP], 0.0);
+}
+
+#[test]
+fn valve_lag_is_continuous_across_command_changes() {
+    let mut m = paper_model();
+    m.initialize(0.0);
+    let before = m.valve_positions(0.013).0;
+    let mut inputs = m.inputs.clone();
+    inputs.pump4_on = false;
+    m.set_inputs(0.013, &inputs);
+    let after = m.valve_positions(0.013).0;
+    assert_eq!(before, after);
+    let later = m.valve_positions(0.013 + 0.02).0;
+    assert!((later[3] - (-1.0f64).exp()).abs() < 1e-12);
+}
+
+/// The energy balance over whole integrator steps, through a start-up with
+/// stiction break-away and relief-valve events.
+#[test]
+fn energy_balance_holds_over_steps() {
+    let mut m = paper_model();
+    let mut x = m.initialize(0.0);
+    let e_stored0 = m.stored_energy(&x);
+    let mut q = Vector::<NQ>::zeros();
+    let tol = 1e-8;
+    let mut integ = Integrator::new(
+        tol,
+        Vector::<NX>::from(STATE_SCALE) * tol,
+        Vector::<NQ>::repeat(ENERGY_SCALE * tol),
+    );
+    let mut t = 0.0;
+    let mut events = 0;
+    for k in 1..=500 {
+        integ
+            .advance(&mut m, &mut t, &mut x, &mut q, k as f64 * 1e-3, |_, _| {
+                events += 1
+            })
+            .unwrap();
+        let lhs = q[E_PUMP] + q[E_MAKEUP];
+        let rhs = q[E_LOAD]
+            + q[E_RELIEF]
+            + q[E_VALVE]
+            + q[E_LEAKAGE]
+            + q[E_FRICTION]
+            + m.stored_energy(&x)
+            - e_stored0;
+        assert!(
+            (lhs - rhs).abs() < 1e-6 * q[E_PUMP].abs().max(1.0),
+            "t = {t}: {lhs} vs {rhs}"
+        );
+    }
+    assert!(
+        events >= 2,
+        "break-away and relief opening expected, saw {events}"
+    );
+    assert!(!m.modes.stuck);
+}

@@ -1,0 +1,424 @@
+//! One simulation run of the model: parameters and inputs as the importer
+//! set them, the continuous state, the integrator and the clock. The whole
+//! instance state is this one plain struct, so saving or restoring an FMU
+//! state is a copy.
+
+use crate::model::{self, Model, ENERGY_SCALE, NE, NQ, NX, STATE_SCALE};
+use crate::solver::{Integrator, SolverError, Vector};
+use crate::variables::{
+    variable, Causality, Inputs, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
+};
+
+/// The tightest and loosest tolerances the integrator accepts.
+pub const TOLERANCE_RANGE: (f64, f64) = (1e-12, 1e-2);
+
+/// How a value that was set was taken.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Taken {
+    Exactly,
+    /// Brought into the declared range; the text says how.
+    Clamped(String),
+}
+
+/// Switchings recorded during the last step, for the event log.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct EventRecord {
+    pub count: usize,
+    pub first: [(usize, f64); 8],
+}
+
+impl EventRecord {
+    fn push(&mut self, k: usize, t: f64) {
+        if self.count < self.first.len() {
+            self.first[self.count] = (k, t);
+        }
+        self.count += 1;
+    }
+
+    pub fn name(k: usize) -> &'static str {
+        model::EVENT_NAMES
+            .get(k)
+            .copied()
+            .unwrap_or("mode re-check")
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FailureKind {
+    /// The call's arguments were refused; nothing was attempted.
+    Refused,
+    /// The integrator could not complete the step.
+    Integration,
+}
+
+#[derive(Clone, Debug)]
+pub struct StepFailure {
+    pub kind: FailureKind,
+    pub reason: String,
+    pub time_reached: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    pub model: Model,
+    /// Inputs as last set; they reach the model at the next step or output read.
+    pending: Inputs,
+    pub start_time: f64,
+    pub stop_time: Option<f64>,
+    pub tolerance: f64,
+    pub time: f64,
+    pub x: Vector<NX>,
+    pub q: Vector<NQ>,
+    pub integrator: Integrator<NX, NQ>,
+    pub initialized: bool,
+    pub events: EventRecord,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Simulation {
+    pub fn new() -> Self {
+        let tol = DEFAULT_TOLERANCE;
+        let mut s = Simulation {
+            model: Model::new(Parameters::default(), Inputs::default()),
+            pending: Inputs::default(),
+            start_time: 0.0,
+            stop_time: None,
+            tolerance: tol,
+            time: 0.0,
+            x: Vector::<NX>::zeros(),
+            q: Vector::<NQ>::zeros(),
+            integrator: Self::integrator_for(tol),
+            initialized: false,
+            events: EventRecord::default(),
+        };
+        s.prepare_initial_state();
+        s
+    }
+
+    fn integrator_for(tol: f64) -> Integrator<NX, NQ> {
+        Integrator::new(
+            tol,
+            Vector::<NX>::from(STATE_SCALE) * tol,
+            Vector::<NQ>::repeat(ENERGY_SCALE * tol),
+        )
+    }
+
+    /// fmi2SetupExperiment's arguments; `None` tolerance means the default.
+    pub fn setup(
+        &mut self,
+        tolerance: Option<f64>,
+        start: f64,
+        stop: Option<f64>,
+    ) -> Result<Taken, String> {
+        if !start.is_finite() {
+            return Err(format!("start time {start} is not finite"));
+        }
+        if let Some(stop) = stop {
+            if !(stop >= start) {
+                return Err(format!("stop time {stop} is before start time {start}"));
+            }
+        }
+        let mut taken = Taken::Exactly;
+        let tol = match tolerance {
+            None => DEFAULT_TOLERANCE,
+            Some(t) if !(t.is_finite() && t > 0.0) => {
+                return Err(format!("tolerance {t} must be a positive finite number"));
+            }
+            Some(t) => {
+                let c = t.clamp(TOLERANCE_RANGE.0, TOLERANCE_RANGE.1);
+                if c != t {
+                    taken = Taken::Clamped(format!(
+                        "tolerance {t:e} is outside [{:e}, {:e}]; using {c:e}",
+                        TOLERANCE_RANGE.0, TOLERANCE_RANGE.1
+                    ));
+                }
+                c
+            }
+        };
+        self.tolerance = tol;
+        self.start_time = start;
+        self.stop_time = stop;
+        self.time = start;
+        self.integrator = Self::integrator_for(tol);
+        self.prepare_initial_state();
+        Ok(taken)
+    }
+
+    /// The state at the start time from the parameters and inputs now set
+    /// (recomputed while the importer may still change them).
+    fn prepare_initial_state(&mut self) {
+        self.model.inputs = self.pending.clone();
+        self.time = self.start_time;
+        self.x = self.model.initialize(self.start_time);
+        self.q = Vector::<NQ>::zeros();
+    }
+
+    /// Leave initialisation: the state at the start time is fixed from here.
+    pub fn initialize(&mut self) -> Result<(), String> {
+        self.prepare_initial_state();
+        self.integrator = Self::integrator_for(self.tolerance);
+        // Make the modes consistent with the initial state before the first step.
+        self.integrator
+            .settle(&mut self.model, self.time, &mut self.x)
+            .map_err(|e| e.to_string())?;
+        if !self.x.iter().all(|v| v.is_finite()) {
+            return Err("the initial state is not finite".into());
+        }
+        self.initialized = true;
+        Ok(())
+    }
+
+    fn sync_inputs(&mut self) {
+        if self.pending != self.model.inputs {
+            if self.initialized {
+                self.model.set_inputs(self.time, &self.pending);
+                self.integrator.restart();
+            } else {
+                self.prepare_initial_state();
+            }
+        }
+    }
+
+    pub fn outputs(&mut self) -> Outputs {
+        self.sync_inputs();
+        self.model.outputs(self.time, &self.x, &self.q)
+    }
+
+    pub fn get_real(&mut self, vr: u32) -> Option<f64> {
+        let v = variable(vr)?;
+        match v.causality {
+            Causality::Parameter => self.model.params.real(vr),
+            Causality::Input => self.pending.real(vr),
+            Causality::Output => self.outputs().real(vr),
+        }
+    }
+
+    pub fn get_boolean(&mut self, vr: u32) -> Option<bool> {
+        let v = variable(vr)?;
+        match v.causality {
+            Causality::Parameter => self.model.params.boolean(vr),
+            Causality::Input => self.pending.boolean(vr),
+            Causality::Output => self.outputs().boolean(vr),
+        }
+    }
+
+    /// Values for a list of references, or the reason none is given. The
+    /// outputs are evaluated once for the whole list.
+    pub fn get_reals(&mut self, vrs: &[u32], out: &mut [f64]) -> Result<(), String> {
+        let mut outputs: Option<Outputs> = None;
+        for (slot, &vr) in out.iter_mut().zip(vrs) {
+            let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+            if v.var_type != VarType::Real {
+                return Err(format!(
+                    "{} (value reference {vr}) is a {:?}, not a Real",
+                    v.name, v.var_type
+                ));
+            }
+            *slot = match v.causality {
+                Causality::Parameter => self.model.params.real(vr),
+                Causality::Input => self.pending.real(vr),
+                Causality::Output => outputs.get_or_insert_with(|| self.outputs()).real(vr),
+            }
+            .ok_or_else(|| format!("{} has no Real value", v.name))?;
+        }
+        Ok(())
+    }
+
+    /// Sets a list of values all or nothing: if one is refused, none is
+    /// taken. Returns the clamping notes of the values taken.
+    pub fn set_all<T: Copy>(
+        &mut self,
+        vrs: &[u32],
+        values: &[T],
+        mut set: impl FnMut(&mut Self, u32, T) -> Result<Taken, String>,
+    ) -> Result<Vec<String>, String> {
+        let saved = (self.model.params.clone(), self.pending.clone());
+        let mut notes = Vec::new();
+        for (&vr, &value) in vrs.iter().zip(values) {
+            match set(self, vr, value) {
+                Ok(Taken::Exactly) => {}
+                Ok(Taken::Clamped(n)) => notes.push(n),
+                Err(e) => {
+                    let changed_params = self.model.params != saved.0;
+                    (self.model.params, self.pending) = saved;
+                    if changed_params {
+                        self.prepare_initial_state();
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        Ok(notes)
+    }
+
+    /// Checks a Real against the table's declared bounds. Parameters out of
+    /// range are refused (no physical meaning); inputs are clamped with a
+    /// warning, as a master's extrapolated signal may overshoot a bound.
+    pub fn set_real(&mut self, vr: u32, value: f64) -> Result<Taken, String> {
+        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+        if v.var_type != VarType::Real {
+            return Err(format!("{} (value reference {vr}) is not a Real", v.name));
+        }
+        if !value.is_finite() {
+            return Err(format!(
+                "{} = {value} is not a finite number; value kept",
+                v.name
+            ));
+        }
+        if v.causality == Causality::Parameter && self.initialized {
+            return Err(format!(
+                "{} is a fixed parameter and cannot change after initialisation",
+                v.name
+            ));
+        }
+        let mut taken = Taken::Exactly;
+        let mut value = value;
+        let below = value < v.min || (v.positive && value <= v.min);
+        let above = value > v.max;
+        match v.causality {
+            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Parameter if below || above => {
+                let bound = if v.positive {
+                    format!("> {}", v.min)
+                } else {
+                    format!(">= {}", v.min)
+                };
+                return Err(format!(
+                    "{} = {value} {} is out of range (must be {bound}{}); value kept",
+                    v.name,
+                    v.unit,
+                    if v.max.is_finite() {
+                        format!(" and <= {}", v.max)
+                    } else {
+                        String::new()
+                    }
+                ));
+            }
+            Causality::Input if below || above => {
+                let c = value.clamp(v.min, v.max);
+                taken = Taken::Clamped(format!(
+                    "{} = {value} {} is outside [{}, {}]; clamped to {c}",
+                    v.name, v.unit, v.min, v.max
+                ));
+                value = c;
+            }
+            _ => {}
+        }
+        let slot = match v.causality {
+            Causality::Parameter => self.model.params.real_mut(vr),
+            _ => self.pending.real_mut(vr),
+        };
+        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        if v.causality == Causality::Parameter {
+            self.prepare_initial_state();
+        }
+        Ok(taken)
+    }
+
+    pub fn set_boolean(&mut self, vr: u32, value: bool) -> Result<Taken, String> {
+        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+        if v.var_type != VarType::Boolean {
+            return Err(format!(
+                "{} (value reference {vr}) is not a Boolean",
+                v.name
+            ));
+        }
+        if v.causality == Causality::Parameter && self.initialized {
+            return Err(format!(
+                "{} is a fixed parameter and cannot change after initialisation",
+                v.name
+            ));
+        }
+        let slot = match v.causality {
+            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Parameter => self.model.params.boolean_mut(vr),
+            Causality::Input => self.pending.boolean_mut(vr),
+        };
+        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        if v.causality == Causality::Parameter {
+            self.prepare_initial_state();
+        }
+        Ok(Taken::Exactly)
+    }
+
+    /// Advance from the communication point `t` by `h`. On failure the
+    /// state before the call is kept, and the time the integrator reached
+    /// is reported.
+    pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
+        let refuse = |reason: String, time_reached: f64| StepFailure {
+            kind: FailureKind::Refused,
+            reason,
+            time_reached,
+        };
+        if !(h.is_finite() && h > 0.0) {
+            return Err(refuse(
+                format!("communication step {h} must be positive and finite"),
+                self.time,
+            ));
+        }
+        if !t.is_finite() || (t - self.time).abs() > 1e-9 * self.time.abs().max(1.0) {
+            return Err(refuse(
+                format!(
+                    "communication point {t} does not match the FMU's time {}",
+                    self.time
+                ),
+                self.time,
+            ));
+        }
+        let t_end = t + h;
+        if t_end <= self.time {
+            return Err(refuse(
+                format!("step {h} is too small to advance from t = {t}"),
+                self.time,
+            ));
+        }
+        let fail = |reason: String, time_reached: f64| StepFailure {
+            kind: FailureKind::Integration,
+            reason,
+            time_reached,
+        };
+        let saved = (
+            self.model.clone(),
+            self.x,
+            self.q,
+            self.integrator,
+            self.time,
+        );
+        self.sync_inputs();
+        self.events = EventRecord::default();
+        let mut time = self.time;
+        let (mut x, mut q) = (self.x, self.q);
+        let events = &mut self.events;
+        let r = self.integrator.advance(
+            &mut self.model,
+            &mut time,
+            &mut x,
+            &mut q,
+            t_end,
+            |k, te| events.push(k, te),
+        );
+        match r {
+            Ok(()) if x.iter().chain(q.iter()).all(|v| v.is_finite()) => {
+                self.time = t_end;
+                self.x = x;
+                self.q = q;
+                Ok(())
+            }
+            Ok(()) => {
+                (self.model, self.x, self.q, self.integrator, self.time) = saved;
+                Err(fail(SolverError::NotFinite { t: time }.to_string(), time))
+            }
+            Err(e) => {
+                (self.model, self.x, self.q, self.integrator, self.time) = saved;
+                Err(fail(e.to_string(), e.time()))
+            }
+        }
+    }
+}
+
+const _: () = assert!(NE == model::EVENT_NAMES.len());

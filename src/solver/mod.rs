@@ -1,0 +1,418 @@
+//! A generic integrator for stiff hybrid systems: an embedded Rosenbrock
+//! method of order 4(3) (Hairer and Wanner's RODAS4 coefficients) with step
+//! size control, continuous output and located state events.
+//!
+//! The solver knows nothing of the physics. A system has `N` implicit states
+//! `x`, `Q` quadratures `q` (components whose derivative depends on `t` and
+//! `x` only: they ride along explicitly and never enlarge the linear solve)
+//! and `M` event indicators whose sign the current discrete mode says must
+//! not change. Everything lives in fixed-size nalgebra arrays: a step
+//! allocates nothing.
+
+mod rodas4;
+
+use nalgebra::{SMatrix, SVector};
+pub use rodas4::Dense;
+
+pub type Vector<const N: usize> = SVector<f64, N>;
+
+/// Partial derivatives of the right-hand side at (t, x).
+#[derive(Clone, Copy, Debug)]
+pub struct Jacobian<const N: usize, const Q: usize> {
+    pub fx_x: SMatrix<f64, N, N>,
+    pub fq_x: SMatrix<f64, Q, N>,
+    pub fx_t: Vector<N>,
+    pub fq_t: Vector<Q>,
+}
+
+/// How an event indicator is watched in the current mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Watch {
+    /// The indicator fires when it becomes positive.
+    Rising,
+    /// The indicator fires when it becomes negative.
+    Falling,
+    Off,
+}
+
+impl Watch {
+    fn sign(self) -> f64 {
+        match self {
+            Watch::Rising => 1.0,
+            Watch::Falling => -1.0,
+            Watch::Off => 0.0,
+        }
+    }
+}
+
+pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
+    /// Derivatives of the states and of the quadratures, in the current mode.
+    fn rhs(&self, t: f64, x: &Vector<N>) -> (Vector<N>, Vector<Q>);
+    /// The exact Jacobian of `rhs` in the current mode.
+    fn jacobian(&self, t: f64, x: &Vector<N>) -> Jacobian<N, Q>;
+    /// Event indicators, scaled to be of order one.
+    fn indicators(&self, t: f64, x: &Vector<N>) -> Vector<M>;
+    fn watch(&self) -> [Watch; M];
+    /// Switch the mode for indicator `k` at time `t`; may re-initialise `x`.
+    fn switch(&mut self, k: usize, t: f64, x: &mut Vector<N>);
+}
+
+/// Work counters, cumulative over the integrator's life.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub steps: u64,
+    pub rejected: u64,
+    pub rhs_evals: u64,
+    pub jacobian_evals: u64,
+    pub events: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolverError {
+    /// The error test could not be met with a step above the minimum.
+    StepTooSmall { t: f64, h: f64 },
+    /// More internal steps than `max_steps` in one call.
+    TooManySteps { t: f64 },
+    /// Modes keep switching without time advancing.
+    Chattering { t: f64, indicator: usize },
+    /// A state became NaN or infinite.
+    NotFinite { t: f64 },
+}
+
+impl SolverError {
+    pub fn time(&self) -> f64 {
+        match *self {
+            SolverError::StepTooSmall { t, .. }
+            | SolverError::TooManySteps { t }
+            | SolverError::Chattering { t, .. }
+            | SolverError::NotFinite { t } => t,
+        }
+    }
+}
+
+impl std::fmt::Display for SolverError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SolverError::StepTooSmall { t, h } => write!(
+                f,
+                "the integrator could not meet its tolerance at t = {t} s (step size fell to {h:e} s)"
+            ),
+            SolverError::TooManySteps { t } => {
+                write!(f, "the integrator exceeded its step budget at t = {t} s")
+            }
+            SolverError::Chattering { t, indicator } => write!(
+                f,
+                "event indicator {indicator} keeps switching without time advancing at t = {t} s"
+            ),
+            SolverError::NotFinite { t } => {
+                write!(f, "the state became NaN or infinite at t = {t} s")
+            }
+        }
+    }
+}
+
+/// The whole integrator state: plain data, so an FMU state is a copy of it.
+#[derive(Clone, Copy, Debug)]
+pub struct Integrator<const N: usize, const Q: usize> {
+    pub rtol: f64,
+    pub atol_x: Vector<N>,
+    pub atol_q: Vector<Q>,
+    /// Step size for the next step; 0 lets the integrator choose one.
+    pub h: f64,
+    pub h_min: f64,
+    pub max_steps: u64,
+    err_old: f64,
+    h_old: f64,
+    first: bool,
+    rejected_last: bool,
+    pub stats: Stats,
+}
+
+/// Indicator values below this (they are of order one) count as zero when
+/// deciding whether a freshly switched mode is already inconsistent, so a
+/// mode switched at a located root is not switched straight back.
+const DEADBAND: f64 = 1e-9;
+const MAX_SWITCHES_AT_ONE_TIME: u32 = 16;
+
+impl<const N: usize, const Q: usize> Integrator<N, Q> {
+    pub fn new(rtol: f64, atol_x: Vector<N>, atol_q: Vector<Q>) -> Self {
+        Integrator {
+            rtol,
+            atol_x,
+            atol_q,
+            h: 0.0,
+            h_min: 1e-14,
+            max_steps: 1_000_000,
+            err_old: 1.0,
+            h_old: 0.0,
+            first: true,
+            rejected_last: false,
+            stats: Stats::default(),
+        }
+    }
+
+    /// Forget the error history: the next step starts afresh. Called where
+    /// the right-hand side jumps (an input change, a mode switch).
+    pub fn restart(&mut self) {
+        self.first = true;
+        self.rejected_last = false;
+    }
+
+    fn error_norm(
+        &self,
+        x0: &Vector<N>,
+        x1: &Vector<N>,
+        ex: &Vector<N>,
+        q0: &Vector<Q>,
+        q1: &Vector<Q>,
+        eq: &Vector<Q>,
+    ) -> f64 {
+        let mut s = 0.0;
+        for i in 0..N {
+            let sk = self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs());
+            s += (ex[i] / sk).powi(2);
+        }
+        for i in 0..Q {
+            let sk = self.atol_q[i] + self.rtol * q0[i].abs().max(q1[i].abs());
+            s += (eq[i] / sk).powi(2);
+        }
+        (s / (N + Q) as f64).sqrt()
+    }
+
+    fn initial_step<S, const M: usize>(&self, sys: &S, t: f64, x: &Vector<N>, span: f64) -> f64
+    where
+        S: HybridSystem<N, Q, M>,
+    {
+        let (f, _) = sys.rhs(t, x);
+        let mut d0 = 0.0;
+        let mut d1 = 0.0;
+        for i in 0..N {
+            let sk = self.atol_x[i] + self.rtol * x[i].abs();
+            d0 += (x[i] / sk).powi(2);
+            d1 += (f[i] / sk).powi(2);
+        }
+        let (d0, d1) = ((d0 / N as f64).sqrt(), (d1 / N as f64).sqrt());
+        let h = if d0 < 1e-5 || d1 < 1e-5 {
+            1e-6
+        } else {
+            0.01 * d0 / d1
+        };
+        h.min(span).max(self.h_min * 10.0)
+    }
+
+    /// Switch every mode the state already contradicts at time `t`, until
+    /// the modes are consistent with the state.
+    pub fn settle<S, const M: usize>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        x: &mut Vector<N>,
+    ) -> Result<bool, SolverError>
+    where
+        S: HybridSystem<N, Q, M>,
+    {
+        let mut switched = false;
+        for _ in 0..MAX_SWITCHES_AT_ONE_TIME {
+            let g = sys.indicators(t, x);
+            let w = sys.watch();
+            let Some(k) = (0..M).find(|&k| w[k].sign() * g[k] > DEADBAND) else {
+                if switched {
+                    self.restart();
+                }
+                return Ok(switched);
+            };
+            sys.switch(k, t, x);
+            self.stats.events += 1;
+            switched = true;
+        }
+        let g = sys.indicators(t, x);
+        let w = sys.watch();
+        let k = (0..M).find(|&k| w[k].sign() * g[k] > DEADBAND).unwrap_or(0);
+        Err(SolverError::Chattering { t, indicator: k })
+    }
+
+    /// Integrate from `*t` to exactly `t_end`, switching modes at located
+    /// events. `on_event(k, t)` is told of each switching. On error, `t`,
+    /// `x` and `q` hold the last consistent point reached.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance<S, const M: usize>(
+        &mut self,
+        sys: &mut S,
+        t: &mut f64,
+        x: &mut Vector<N>,
+        q: &mut Vector<Q>,
+        t_end: f64,
+        mut on_event: impl FnMut(usize, f64),
+    ) -> Result<(), SolverError>
+    where
+        S: HybridSystem<N, Q, M>,
+    {
+        let mut steps = 0u64;
+        let mut switches_here = 0u32;
+        if self.settle(sys, *t, x)? {
+            on_event(usize::MAX, *t);
+        }
+        while *t < t_end {
+            steps += 1;
+            if steps > self.max_steps {
+                return Err(SolverError::TooManySteps { t: *t });
+            }
+            let span = t_end - *t;
+            if self.h <= 0.0 || !self.h.is_finite() {
+                self.h = self.initial_step(sys, *t, x, span);
+            }
+            // Land exactly on t_end, without leaving a sliver of a step.
+            let landing = self.h >= span * (1.0 - 1e-12) || *t + self.h == *t + span;
+            let h_free = self.h;
+            let mut h = if landing { span } else { self.h.min(span) };
+
+            let (f0x, f0q) = sys.rhs(*t, x);
+            let jac = sys.jacobian(*t, x);
+            self.stats.rhs_evals += 1;
+            self.stats.jacobian_evals += 1;
+
+            // Error-controlled attempts.
+            let (x1, q1, dense) = loop {
+                let r = rodas4::step(sys, *t, x, q, h, &f0x, &f0q, &jac);
+                self.stats.rhs_evals += 5;
+                let err = self.error_norm(x, &r.x, &r.err_x, q, &r.q, &r.err_q);
+                let ok = err.is_finite() && err <= 1.0 && r.finite();
+                let fac = if err.is_finite() {
+                    (err.powf(0.25) / 0.9).clamp(1.0 / 6.0, 5.0)
+                } else {
+                    6.0
+                };
+                if ok {
+                    let mut fac = fac;
+                    if !self.first {
+                        let pred = (self.h_old / h) * (err * err / self.err_old).powf(0.25) / 0.9;
+                        fac = fac.max(pred.clamp(1.0 / 6.0, 5.0));
+                    }
+                    let mut h_new = h / fac;
+                    if self.rejected_last {
+                        h_new = h_new.min(h);
+                    }
+                    // A step shortened to land on t_end says little about
+                    // the step size the dynamics allow.
+                    if landing && h < h_free {
+                        h_new = h_new.max(h_free);
+                    }
+                    self.first = false;
+                    self.rejected_last = false;
+                    self.h_old = h;
+                    self.err_old = err.max(1e-2);
+                    self.h = h_new;
+                    self.stats.steps += 1;
+                    break (r.x, r.q, r.dense);
+                }
+                self.stats.rejected += 1;
+                self.rejected_last = true;
+                h /= fac;
+                self.h = h;
+                if h < self.h_min.max(t.abs() * 1e-15) {
+                    return Err(SolverError::StepTooSmall { t: *t, h });
+                }
+            };
+
+            // Events: an indicator now on the side its mode forbids.
+            let t1 = *t + h;
+            let w = sys.watch();
+            let g1 = sys.indicators(t1, &x1);
+            if (0..M).any(|k| w[k].sign() * g1[k] > 0.0) {
+                let g0 = sys.indicators(*t, x);
+                let mut first: Option<(f64, usize)> = None;
+                for k in 0..M {
+                    let s = w[k].sign();
+                    if s * g1[k] <= 0.0 {
+                        continue;
+                    }
+                    let theta = if s * g0[k] >= 0.0 {
+                        0.0
+                    } else {
+                        locate(|th| s * sys.indicators(*t + th * h, &dense.x_at(x, &x1, th))[k])
+                    };
+                    if first.is_none_or(|(th, _)| theta < th) {
+                        first = Some((theta, k));
+                    }
+                }
+                let (theta, k) = first.expect("an indicator fired");
+                if theta * h > 1e-13 * t.abs().max(1.0) {
+                    // Redo the step to end on the event: full accuracy there.
+                    let h_ev = theta * h;
+                    let r = rodas4::step(sys, *t, x, q, h_ev, &f0x, &f0q, &jac);
+                    self.stats.rhs_evals += 5;
+                    if !r.finite() {
+                        return Err(SolverError::NotFinite { t: *t });
+                    }
+                    *t += h_ev;
+                    *x = r.x;
+                    *q = r.q;
+                    switches_here = 0;
+                } else {
+                    switches_here += 1;
+                    if switches_here > MAX_SWITCHES_AT_ONE_TIME {
+                        return Err(SolverError::Chattering {
+                            t: *t,
+                            indicator: k,
+                        });
+                    }
+                }
+                sys.switch(k, *t, x);
+                self.stats.events += 1;
+                on_event(k, *t);
+                if self.settle(sys, *t, x)? {
+                    on_event(usize::MAX, *t);
+                }
+                self.restart();
+                continue;
+            }
+            switches_here = 0;
+            *t = if landing { t_end } else { t1 };
+            *x = x1;
+            *q = q1;
+        }
+        Ok(())
+    }
+}
+
+/// The first root of `g` on (0, 1], where g(0) < 0 < g(1), to within 1e-13
+/// of the step; returns the right end of the final bracket, so the located
+/// point is already past the switching.
+fn locate(g: impl Fn(f64) -> f64) -> f64 {
+    let (mut a, mut b) = (0.0f64, 1.0f64);
+    let (mut ga, mut gb) = (g(a), g(b));
+    if gb <= 0.0 {
+        return 1.0;
+    }
+    // Illinois variant of regula falsi, falling back to bisection.
+    let mut side = 0i8;
+    for _ in 0..200 {
+        if b - a < 1e-13 {
+            break;
+        }
+        let mut c = (a * gb - b * ga) / (gb - ga);
+        if !(c > a && c < b) {
+            c = 0.5 * (a + b);
+        }
+        let gc = g(c);
+        if gc > 0.0 {
+            b = c;
+            gb = gc;
+            if side == 1 {
+                ga *= 0.5;
+            }
+            side = 1;
+        } else {
+            a = c;
+            ga = gc;
+            if side == -1 {
+                gb *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests;

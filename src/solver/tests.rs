@@ -1,0 +1,141 @@
+use super::*;
+use nalgebra::{Matrix2, Vector1, Vector2};
+
+/// x' = A x with a stiff and a slow mode, plus the quadrature q' = x0^2.
+struct Linear {
+    a: Matrix2<f64>,
+}
+
+impl HybridSystem<2, 1, 0> for Linear {
+    fn rhs(&self, _t: f64, x: &Vector<2>) -> (Vector<2>, Vector<1>) {
+        (self.a * x, Vector1::new(x[0] * x[0]))
+    }
+    fn jacobian(&self, _t: f64, x: &Vector<2>) -> Jacobian<2, 1> {
+        Jacobian {
+            fx_x: self.a,
+            fq_x: SMatrix::<f64, 1, 2>::new(2.0 * x[0], 0.0),
+            fx_t: Vector2::zeros(),
+            fq_t: Vector1::zeros(),
+        }
+    }
+    fn indicators(&self, _t: f64, _x: &Vector<2>) -> Vector<0> {
+        Vector::<0>::zeros()
+    }
+    fn watch(&self) -> [Watch; 0] {
+        []
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<2>) {}
+}
+
+#[test]
+fn stiff_linear_system_meets_its_tolerance() {
+    // Eigenvalues -1 and -1e4: a stiffness ratio like the orifice's.
+    let mut sys = Linear {
+        a: Matrix2::new(-1.0, 0.0, 1e4, -1e4),
+    };
+    for rtol in [1e-4, 1e-6, 1e-8] {
+        let mut integ = Integrator::new(rtol, Vector2::repeat(rtol), Vector1::repeat(rtol));
+        let (mut t, mut x, mut q) = (0.0, Vector2::new(1.0, 0.0), Vector1::zeros());
+        for k in 1..=100 {
+            integ
+                .advance(&mut sys, &mut t, &mut x, &mut q, k as f64 * 0.02, |_, _| {})
+                .unwrap();
+        }
+        let e = (-2.0f64).exp();
+        // x1 follows x0 after the fast transient: x1 = 1e4/(1e4-1) (e^-t - e^-1e4t).
+        let x1 = 1e4 / (1e4 - 1.0) * e;
+        let qe = (1.0 - (-4.0f64).exp()) / 2.0;
+        assert!(
+            (x[0] - e).abs() < 20.0 * rtol,
+            "rtol {rtol}: x0 {}",
+            x[0] - e
+        );
+        assert!(
+            (x[1] - x1).abs() < 20.0 * rtol,
+            "rtol {rtol}: x1 {}",
+            x[1] - x1
+        );
+        assert!(
+            (q[0] - qe).abs() < 20.0 * rtol,
+            "rtol {rtol}: q {}",
+            q[0] - qe
+        );
+        // Implicit: the fast mode does not force tiny steps.
+        assert!(integ.stats.steps < 2000, "{:?}", integ.stats);
+    }
+}
+
+/// A ball-like switch: x' = v, v' = -1 while `free`; when x reaches 0 it
+/// sticks (v = 0, no motion) until time 3, when a push frees it.
+struct Stick {
+    free: bool,
+}
+
+impl HybridSystem<2, 0, 1> for Stick {
+    fn rhs(&self, t: f64, x: &Vector<2>) -> (Vector<2>, Vector<0>) {
+        if self.free {
+            (
+                Vector2::new(x[1], if t >= 3.0 { 1.0 } else { -1.0 }),
+                Vector::<0>::zeros(),
+            )
+        } else {
+            (Vector2::zeros(), Vector::<0>::zeros())
+        }
+    }
+    fn jacobian(&self, _t: f64, _x: &Vector<2>) -> Jacobian<2, 0> {
+        let mut j = Matrix2::zeros();
+        if self.free {
+            j[(0, 1)] = 1.0;
+        }
+        Jacobian {
+            fx_x: j,
+            fq_x: SMatrix::<f64, 0, 2>::zeros(),
+            fx_t: Vector2::zeros(),
+            fq_t: Vector::<0>::zeros(),
+        }
+    }
+    fn indicators(&self, t: f64, x: &Vector<2>) -> Vector<1> {
+        Vector1::new(if self.free { x[0] } else { t - 3.0 })
+    }
+    fn watch(&self) -> [Watch; 1] {
+        [if self.free {
+            Watch::Falling
+        } else {
+            Watch::Rising
+        }]
+    }
+    fn switch(&mut self, _k: usize, _t: f64, x: &mut Vector<2>) {
+        self.free = !self.free;
+        if !self.free {
+            x[1] = 0.0;
+        }
+    }
+}
+
+#[test]
+fn events_are_located_and_switch_modes() {
+    let mut sys = Stick { free: true };
+    let mut integ = Integrator::new(1e-8, Vector2::repeat(1e-8), Vector::<0>::zeros());
+    // x(0) = 0.5, v(0) = 0: reaches 0 at t = 1.
+    let (mut t, mut x, mut q) = (0.0, Vector2::new(0.5, 0.0), Vector::<0>::zeros());
+    let mut events = Vec::new();
+    integ
+        .advance(&mut sys, &mut t, &mut x, &mut q, 4.0, |k, te| {
+            events.push((k, te))
+        })
+        .unwrap();
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert!((events[0].1 - 1.0).abs() < 1e-9, "{events:?}");
+    assert!((events[1].1 - 3.0).abs() < 1e-9, "{events:?}");
+    // Freed at 3 with v = 0 and v' = 1: x = (t-3)^2/2.
+    assert!((x[0] - 0.5).abs() < 1e-7, "{x:?}");
+    assert!((x[1] - 1.0).abs() < 1e-7, "{x:?}");
+}
+
+#[test]
+fn locate_finds_the_root_from_the_right() {
+    let r = locate(|s| s - 0.3);
+    assert!(r >= 0.3 && r - 0.3 < 1e-12);
+    let r = locate(|s| (s - 0.7f64).powi(3));
+    assert!(r >= 0.7 && r - 0.7 < 1e-4);
+}
