@@ -211,11 +211,27 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
     where
         S: HybridSystem<N, Q, M>,
     {
+        self.settle_others(sys, t, x, None)
+    }
+
+    /// As `settle`, leaving alone the indicator `just` that was switched at
+    /// its located root: the retaken step may end a rounding error short of
+    /// that root, which must not switch it straight back.
+    fn settle_others<S, const M: usize>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        x: &mut Vector<N>,
+        just: Option<usize>,
+    ) -> Result<bool, SolverError>
+    where
+        S: HybridSystem<N, Q, M>,
+    {
         let mut switched = false;
         for _ in 0..MAX_SWITCHES_AT_ONE_TIME {
             let g = sys.indicators(t, x);
             let w = sys.watch();
-            let Some(k) = (0..M).find(|&k| w[k].sign() * g[k] > DEADBAND) else {
+            let Some(k) = (0..M).find(|&k| Some(k) != just && w[k].sign() * g[k] > DEADBAND) else {
                 if switched {
                     self.restart();
                 }
@@ -294,7 +310,7 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
                     }
                     // A step shortened to land on t_end says little about
                     // the step size the dynamics allow.
-                    if landing && h < h_free {
+                    if h == span && h < h_free {
                         h_new = h_new.max(h_free);
                     }
                     self.first = false;
@@ -360,14 +376,15 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
                 sys.switch(k, *t, x);
                 self.stats.events += 1;
                 on_event(k, *t);
-                if self.settle(sys, *t, x)? {
+                if self.settle_others(sys, *t, x, Some(k))? {
                     on_event(usize::MAX, *t);
                 }
                 self.restart();
                 continue;
             }
             switches_here = 0;
-            *t = if landing { t_end } else { t1 };
+            // Only an unshortened landing step ends exactly on t_end.
+            *t = if h == span { t_end } else { t1 };
             *x = x1;
             *q = q1;
         }

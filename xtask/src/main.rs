@@ -1,1 +1,191 @@
-fn main() {}
+//! Project tasks: `cargo xtask <task>`.
+//!
+//!   fmu    build the release library and package fmu/DigitalHydrostaticTransmission.fmu
+//!   demo   build the FMU, simulate the paper's start-up through fmpy, write a CSV, a PNG and a summary
+//!   test   everything CI checks, with its own set-up (Debian packages, Python venv)
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+mod package;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn run(cmd: &mut Command) -> Result<(), String> {
+    eprintln!("+ {}", describe(cmd));
+    let status = cmd
+        .status()
+        .map_err(|e| format!("cannot start {}: {e}", describe(cmd)))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{}` failed ({status})", describe(cmd)))
+    }
+}
+
+fn describe(cmd: &Command) -> String {
+    let mut s = cmd.get_program().to_string_lossy().into_owned();
+    for a in cmd.get_args() {
+        s.push(' ');
+        s.push_str(&a.to_string_lossy());
+    }
+    s
+}
+
+fn cargo() -> Command {
+    let mut c = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    c.current_dir(root());
+    c
+}
+
+/// The Python virtual environment with the pinned test and demo dependencies.
+fn venv() -> Result<PathBuf, String> {
+    let dir = root().join(".venv");
+    let python = dir.join("bin/python");
+    let req = root().join("tests/requirements.txt");
+    let stamp = dir.join(".requirements");
+    let wanted = std::fs::read_to_string(&req).map_err(|e| format!("{}: {e}", req.display()))?;
+    if python.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(wanted.as_str()) {
+        return Ok(python);
+    }
+    if !python.exists() {
+        run(Command::new("python3").args(["-m", "venv"]).arg(&dir)).map_err(|e| {
+            format!("{e}\n  (the Python venv module is needed: apt-get install python3-venv)")
+        })?;
+    }
+    run(Command::new(&python)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "-r",
+        ])
+        .arg(&req))?;
+    std::fs::write(&stamp, wanted).map_err(|e| e.to_string())?;
+    Ok(python)
+}
+
+/// bindgen in the `fmi` crate needs libclang; install Debian's when missing.
+fn ensure_libclang() -> Result<(), String> {
+    let have = Command::new("sh")
+        .args(["-c", "ls /usr/lib/llvm-*/lib/libclang*.so* /usr/lib/x86_64-linux-gnu/libclang*.so* 2>/dev/null | grep -q ."])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if have || std::env::var_os("LIBCLANG_PATH").is_some() {
+        return Ok(());
+    }
+    let is_root = Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| o.stdout == b"0\n")
+        .unwrap_or(false);
+    let sudo: &[&str] = if is_root { &[] } else { &["sudo"] };
+    let apt = |args: &[&str]| {
+        let mut all: Vec<&str> = sudo.to_vec();
+        all.push("apt-get");
+        all.extend_from_slice(args);
+        let mut c = Command::new(all[0]);
+        c.args(&all[1..]).env("DEBIAN_FRONTEND", "noninteractive");
+        run(&mut c)
+    };
+    apt(&["update", "-qq"])
+        .and_then(|_| apt(&["install", "-y", "-qq", "libclang-dev"]))
+        .map_err(|e| {
+            format!(
+                "{e}\n  (the `fmi` crate's bindgen needs libclang: apt-get install libclang-dev)"
+            )
+        })
+}
+
+fn task_fmu() -> Result<PathBuf, String> {
+    run(cargo().args([
+        "build",
+        "--release",
+        "--package",
+        "digital-hydrostatic-transmission",
+        "--lib",
+    ]))?;
+    let fmu = package::write_fmu(&root())?;
+    eprintln!("wrote {}", fmu.display());
+    Ok(fmu)
+}
+
+fn task_demo(extra: &[String]) -> Result<(), String> {
+    let fmu = task_fmu()?;
+    let python = venv()?;
+    let mut c = Command::new(python);
+    c.current_dir(root())
+        .arg("scripts/demo.py")
+        .arg(&fmu)
+        .args(extra);
+    run(&mut c)
+}
+
+fn task_test() -> Result<(), String> {
+    ensure_libclang()?;
+    run(cargo().args(["fmt", "--all", "--check"]))?;
+    run(cargo().args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--quiet",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    run(cargo().args([
+        "test",
+        "--workspace",
+        "--exclude",
+        "fmi-import-check",
+        "--quiet",
+    ]))?;
+    let fmu = task_fmu()?;
+    let python = venv()?;
+    let traces = root().join("target/importer-traces");
+    std::fs::create_dir_all(&traces).map_err(|e| e.to_string())?;
+    let mut c = Command::new(&python);
+    c.current_dir(root())
+        .args([
+            "-m",
+            "pytest",
+            "tests/python",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+        ])
+        .env("DHT_FMU", &fmu)
+        .env("DHT_TRACES", &traces);
+    run(&mut c)?;
+    run(cargo()
+        .args(["test", "--package", "fmi-import-check", "--quiet"])
+        .env("DHT_FMU", &fmu)
+        .env("DHT_TRACES", &traces))?;
+    eprintln!("all checks passed");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let r = match args.first().map(String::as_str) {
+        Some("fmu") => task_fmu().map(|_| ()),
+        Some("demo") => task_demo(&args[1..]),
+        Some("test") => task_test(),
+        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test>".into()),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -358,11 +358,9 @@ impl VariableTable {
         );
         let _ = writeln!(
             x,
-            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">"#,
+            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#,
             esc(&m.model_identifier)
         );
-        let _ = writeln!(x, "    <SourceFiles/>");
-        let _ = writeln!(x, "  </CoSimulation>");
         let _ = writeln!(x, "  <UnitDefinitions>");
         for u in &self.units {
             let _ = writeln!(x, r#"    <Unit name="{}">"#, esc(&u.name));

@@ -1,0 +1,171 @@
+"""Drive the packaged FMU through fmpy's FMI 2.0 co-simulation API.
+
+Scenarios come from tests/scenarios.json, with the semantics stated there:
+inputs are piecewise constant, a value set at communication point t is in
+force over the following step, and the outputs at t are read after the
+inputs of t are set.
+"""
+
+import ctypes
+import json
+import os
+import pathlib
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+FMU = pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu"))
+SCENARIOS = json.loads((ROOT / "tests" / "scenarios.json").read_text())
+REFERENCE = ROOT / "tests" / "reference"
+
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+_libc.free.argtypes = [ctypes.c_void_p]
+
+
+def scenario(name):
+    for s in SCENARIOS["scenarios"]:
+        if s["name"] == name:
+            return s
+    raise KeyError(name)
+
+
+def scenario_names():
+    return [s["name"] for s in SCENARIOS["scenarios"]]
+
+
+def load_reference(name):
+    for suffix in (".csv", ".csv.gz"):
+        path = REFERENCE / (name + suffix)
+        if path.exists():
+            data = np.genfromtxt(path, delimiter=",", names=True)
+            return {n: data[n] for n in data.dtype.names}
+    raise FileNotFoundError(f"no reference trace for {name} in {REFERENCE}")
+
+
+class Log:
+    """Collects what the FMU passes to the logger callback."""
+
+    def __init__(self):
+        self.messages = []
+
+    def __call__(self, env, instance, status, category, message):
+        self.messages.append((status, (category or b"").decode(), (message or b"").decode()))
+
+    def text(self):
+        return "\n".join(m for _, _, m in self.messages)
+
+    def clear(self):
+        self.messages.clear()
+
+
+def callbacks(log):
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: _libc.calloc(n, s))
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: _libc.free(p))
+    # fmpy's C proxy formats the variadic message before calling Python.
+    from fmpy.logging import addLoggerProxy
+
+    addLoggerProxy(ctypes.byref(cb))
+    return cb
+
+
+class Instance:
+    """One FMU instance with a name -> value-reference map."""
+
+    _unzipped = {}
+
+    def __init__(self, fmu=FMU, name="instance", logging_on=False):
+        fmu = str(fmu)
+        if fmu not in Instance._unzipped:
+            Instance._unzipped[fmu] = (read_model_description(fmu), extract(fmu))
+        self.md, self.unzipdir = Instance._unzipped[fmu]
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log = Log()
+        self._cb = callbacks(self.log)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipdir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+
+    def vr(self, name):
+        return self.vars[name].valueReference
+
+    def set(self, values):
+        for name, value in values.items():
+            v = self.vars[name]
+            if v.type == "Boolean":
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
+            else:
+                self.fmu.setReal([v.valueReference], [float(value)])
+
+    def get(self, names):
+        return self.fmu.getReal([self.vr(n) for n in names])
+
+    def free(self):
+        try:
+            self.fmu.terminate()
+        except Exception:
+            pass  # not initialised, or already terminated
+        self.fmu.freeInstance()
+
+
+def input_schedule(sc, dt):
+    """Inputs to set at each communication point index: {k: {name: value}}."""
+    n = int(round(sc["t_stop"] / dt))
+    sched = {}
+    for c in sc["changes"]:
+        sched.setdefault(int(round(c["t"] / dt)), {}).update(c["inputs"])
+    for r in sc["ramps"]:
+        k0, k1 = int(round(r["t0"] / dt)), int(round(r["t1"] / dt))
+        for k in range(k0, k1 + 1):
+            tk = k * dt
+            sched.setdefault(k, {})[r["input"]] = r["from"] + (r["to"] - r["from"]) * (tk - r["t0"]) / (r["t1"] - r["t0"])
+    return n, sched
+
+
+def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=FMU, steps_per_point=1):
+    """Run scenario `sc`, returning {name: array} on the grid k*dt.
+
+    `steps_per_point` > 1 splits every communication interval into that many
+    doSteps (to exercise small communication steps); `dt` may also be larger
+    than the scenario's own grid as long as input changes fall on it.
+    """
+    inst = Instance(fmu)
+    f = inst.fmu
+    f.setupExperiment(tolerance=tolerance, startTime=0.0)
+    f.enterInitializationMode()
+    inst.set(sc["parameters"])
+    inst.set(sc["inputs"])
+    f.exitInitializationMode()
+    n, sched = input_schedule(sc, dt)
+    vrs = [inst.vr(o) for o in outputs]
+    out = np.empty((n + 1, len(outputs)))
+    t = 0.0
+    h = dt / steps_per_point
+    for k in range(n + 1):
+        if k in sched:
+            inst.set(sched[k])
+        out[k] = f.getReal(vrs)
+        if k == n:
+            break
+        for j in range(steps_per_point):
+            f.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            t = k * dt + (j + 1) * h
+    inst.free()
+    res = {o: out[:, i] for i, o in enumerate(outputs)}
+    res["time"] = np.arange(n + 1) * dt
+    return res

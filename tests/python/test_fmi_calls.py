@@ -1,0 +1,207 @@
+"""The FMI 2.0 layer through fmpy: instantiation checks, the state machine,
+value checks, logging, step sizes and tolerances."""
+
+import ctypes
+import math
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2Error, fmi2OK, fmi2Warning
+
+import harness
+from test_reference import deviation
+
+STARTUP = harness.scenario("startup")
+
+
+def started(**kw):
+    inst = harness.Instance(**kw)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.set(STARTUP["inputs"])
+    inst.fmu.exitInitializationMode()
+    return inst
+
+
+def status_of(call):
+    try:
+        return call()
+    except FMICallException as e:
+        return e.status
+
+
+def test_wrong_guid_gives_null_and_a_reason():
+    inst = harness.Instance()
+    log = harness.Log()
+    cb = harness.callbacks(log)
+    other = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=inst.unzipdir,
+                      modelIdentifier="DigitalHydrostaticTransmission", instanceName="wrong")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        other.instantiate(callbacks=cb)
+    assert "GUID" in log.text()
+    inst.free()
+
+
+def test_state_machine_is_enforced():
+    inst = harness.Instance()
+    f = inst.fmu
+    # Before initialisation: no stepping, no reading.
+    assert status_of(lambda: f.doStep(0.0, 1e-3)) == fmi2Error
+    assert "not allowed in state Instantiated" in inst.log.text()
+    assert status_of(lambda: f.getReal([inst.vr("motor_speed")])) == fmi2Error
+    assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    assert status_of(lambda: f.setupExperiment(startTime=0.0)) == fmi2Error
+    assert status_of(lambda: f.enterInitializationMode()) == fmi2Error
+    p0 = f.getReal([inst.vr("pump_pressure")])[0]
+    assert p0 > 0
+    f.exitInitializationMode()
+    # A fixed parameter cannot change once initialised; the value is kept.
+    assert status_of(lambda: f.setReal([inst.vr("relief_pressure")], [1e7])) == fmi2Error
+    assert "fixed parameter" in inst.log.text()
+    assert f.getReal([inst.vr("relief_pressure")])[0] == 19e6
+    f.doStep(0.0, 1e-3)
+    f.terminate()
+    assert status_of(lambda: f.doStep(1e-3, 1e-3)) == fmi2Error
+    # Reset returns to the start values.
+    f.reset()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    assert f.getReal([inst.vr("pump_speed")])[0] == pytest.approx(1475 * 2 * math.pi / 60)
+    inst.free()
+
+
+def test_bad_values_are_refused_and_the_old_value_kept():
+    inst = started()
+    f = inst.fmu
+    vr = inst.vr("load_torque")
+    for bad in (float("nan"), float("inf")):
+        assert status_of(lambda: f.setReal([vr], [bad])) == fmi2Error
+        assert f.getReal([vr])[0] == 60.0
+    assert "not a finite number" in inst.log.text()
+    # Unknown reference and wrong type.
+    assert status_of(lambda: f.setReal([9999], [1.0])) == fmi2Error
+    assert status_of(lambda: f.getReal([inst.vr("pump1_on")])) == fmi2Error
+    assert "not a Real" in inst.log.text()
+    # All or nothing: one bad value in a list refuses the whole list.
+    assert status_of(lambda: f.setReal([vr, inst.vr("valve_opening")], [30.0, float("nan")])) == fmi2Error
+    assert f.getReal([vr])[0] == 60.0
+    # An input beyond its declared range is clamped, with a warning.
+    inst.log.clear()
+    f.setReal([inst.vr("valve_opening")], [1.5])
+    assert f.getReal([inst.vr("valve_opening")])[0] == 1.0
+    assert [(s, m) for s, _, m in inst.log.messages if "clamped" in m][0][0] == fmi2Warning
+    # The instance still steps normally.
+    f.doStep(0.0, 1e-3)
+    inst.free()
+
+
+def test_parameters_out_of_range_are_refused():
+    inst = harness.Instance()
+    f = inst.fmu
+    for name, bad in [("pump_line_volume", 0.0), ("bulk_modulus", -1.0), ("motor_inertia", 0.0),
+                      ("relief_time_constant", -0.1), ("pump_leakage", -1e-12)]:
+        assert status_of(lambda: f.setReal([inst.vr(name)], [bad])) == fmi2Error, name
+    assert "out of range" in inst.log.text()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    assert f.getReal([inst.vr("pump_line_volume")])[0] == 150e-6
+    f.exitInitializationMode()
+    inst.free()
+
+
+def test_log_messages_are_never_format_strings():
+    inst = started()
+    cats = (ctypes.c_char_p * 1)(b"%s%s%n%s")
+    assert status_of(lambda: inst.fmu.fmi2SetDebugLogging(inst.fmu.component, 1, 1, cats)) == fmi2Error
+    assert '"%s%s%n%s"' in inst.log.text()
+    inst.free()
+
+
+def test_event_log():
+    inst = started(logging_on=True)
+    for k in range(30):
+        inst.fmu.doStep(k * 1e-3, 1e-3)
+    text = inst.log.text()
+    assert "motor stiction switched" in text and "relief valve switched" in text
+    inst.free()
+
+
+def test_doStep_arguments_are_checked_and_the_state_kept():
+    inst = started()
+    f = inst.fmu
+    f.doStep(0.0, 1e-3)
+    before = f.getReal([inst.vr("pump_pressure")])
+    assert status_of(lambda: f.doStep(0.5, 1e-3)) == fmi2Error
+    assert "does not match" in inst.log.text()
+    assert status_of(lambda: f.doStep(1e-3, 0.0)) == fmi2Error
+    assert status_of(lambda: f.doStep(1e-3, -1e-3)) == fmi2Error
+    assert f.getReal([inst.vr("pump_pressure")]) == before
+    f.doStep(1e-3, 1e-3)
+    assert f.getReal([inst.vr("pump_pressure")]) != before
+    inst.free()
+
+
+def test_unsupported_functions_say_so():
+    inst = started()
+    state = ctypes.c_void_p()
+    assert status_of(lambda: inst.fmu.fmi2GetFMUstate(inst.fmu.component, ctypes.byref(state))) == fmi2Error
+    assert "canGetAndSetFMUstate" in inst.log.text()
+    inst.free()
+
+
+@pytest.mark.parametrize("h", [1.0, 0.5, 0.1, 0.01])
+def test_large_communication_steps(h):
+    ref = harness.load_reference("startup")
+    res = harness.simulate(STARTUP, ["pump_pressure", "motor_speed", "E_pump"], dt=h)
+    idx = np.round(res["time"] / 1e-3).astype(int)
+    for o in ["pump_pressure", "motor_speed", "E_pump"]:
+        span = np.ptp(ref[o])
+        err = np.max(np.abs(res[o] - ref[o][idx])) / span
+        assert err < 1e-4, f"h = {h}: {o} off by {err:.2e} of its range"
+
+
+def test_small_communication_steps():
+    """1e-5 s steps over the start-up transient, compared at every 1 ms."""
+    sc = dict(STARTUP, t_stop=0.1)
+    ref = harness.load_reference("startup")
+    res = harness.simulate(sc, ["pump_pressure", "motor_pressure", "motor_speed"], steps_per_point=100)
+    n = len(res["time"])
+    for o in ["pump_pressure", "motor_pressure", "motor_speed"]:
+        err = np.max(np.abs(res[o] - ref[o][:n])) / np.ptp(ref[o])
+        assert err < 1e-4, f"{o} off by {err:.2e}"
+
+
+def test_tolerance_is_honoured():
+    ref = harness.load_reference("startup")
+    errs = {}
+    for tol in (1e-4, 1e-6, 1e-8):
+        res = harness.simulate(STARTUP, ["pump_pressure", "motor_speed"], tolerance=tol)
+        errs[tol] = max(deviation(res, ref, o)[0] for o in ["pump_pressure", "motor_speed"])
+    assert errs[1e-8] < errs[1e-6] < errs[1e-4], errs
+    assert errs[1e-8] < 1e-6, errs
+
+
+def test_instances_do_not_interfere():
+    a, b = started(name="a"), started(name="b")
+    b.set({"load_torque": 30.0, "pump4_on": False})
+    solo = started(name="solo")
+    for k in range(200):
+        for inst in (a, b, solo):
+            inst.fmu.doStep(k * 1e-3, 1e-3)
+    names = ["pump_pressure", "motor_speed", "E_pump"]
+    assert a.get(names) == solo.get(names)
+    assert b.get(names) != solo.get(names)
+    for inst in (a, b, solo):
+        inst.free()
+
+
+def test_fmpy_simulate_fmu_runs_the_default_experiment():
+    res = simulate_fmu(str(harness.FMU), start_values={"pump_speed": STARTUP["inputs"]["pump_speed"]})
+    assert res["time"][-1] == pytest.approx(2.0)
+    ref = harness.load_reference("startup")
+    assert res["motor_speed"][-1] == pytest.approx(ref["motor_speed"][-1], rel=1e-5)

@@ -1,0 +1,144 @@
+"""modelDescription.xml against the interface contract of MODEL.md."""
+
+import math
+import zipfile
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+import harness
+
+MD = read_model_description(str(harness.FMU))
+VARS = {v.name: v for v in MD.modelVariables}
+
+# MODEL.md's interface tables, written out here independently of variables.toml.
+INPUTS = {
+    "pump1_on": ("Boolean", "discrete", None, True),
+    "pump2_on": ("Boolean", "discrete", None, True),
+    "pump3_on": ("Boolean", "discrete", None, True),
+    "pump4_on": ("Boolean", "discrete", None, True),
+    "pump_speed": ("Real", "continuous", "rad/s", 1475 * 2 * math.pi / 60),
+    "valve_opening": ("Real", "continuous", "1", 1.0),
+    "load_torque": ("Real", "continuous", "N.m", 60.0),
+}
+OUTPUTS = {
+    "pump_pressure": "Pa", "motor_pressure": "Pa", "motor_speed": "rad/s",
+    "relief_flow": "m3/s", "pump_flow": "m3/s", "valve_flow": "m3/s",
+    "pump_torque": "N.m", "motor_torque": "N.m", "E_pump": "J", "E_load": "J",
+    "E_relief": "J", "E_valve": "J", "E_leakage": "J", "E_friction": "J",
+    "E_stored": "J", "efficiency": "1",
+}
+CM3_PER_REV = 1e-6 / (2 * math.pi)
+PARAMETERS = {
+    "pump1_displacement": (2 * CM3_PER_REV, "m3/rad"),
+    "pump2_displacement": (4 * CM3_PER_REV, "m3/rad"),
+    "pump3_displacement": (8 * CM3_PER_REV, "m3/rad"),
+    "pump4_displacement": (16 * CM3_PER_REV, "m3/rad"),
+    "motor_displacement": (4.76e-6, "m3/rad"),
+    "motor_inertia": (5.4e-3, "kg.m2"),
+    "motor_viscous_friction": (0.03, "N.m.s/rad"),
+    "bulk_modulus": (1.5e9, "Pa"),
+    "pump_line_volume": (150e-6, "m3"),
+    "motor_line_volume": (230e-6, "m3"),
+    "pump_leakage": (5.4e-12, "m3/(s.Pa)"),
+    "motor_leakage": (5.4e-12, "m3/(s.Pa)"),
+    "valve_conductance": (7.23e-7, "m3/(s.Pa0.5)"),
+    "relief_pressure": (19e6, "Pa"),
+    "relief_gain": (0.52e-9, "m3/(s.Pa)"),
+    "relief_time_constant": (0.2, "s"),
+    "relief_inertial": (True, None),
+    "switching_time_constant": (0.02, "s"),
+    "laminar_pressure": (1e4, "Pa"),
+    "makeup_conductance": (1e-5, "m3/(s.Pa0.5)"),
+}
+
+
+def test_fmpy_validate_finds_no_problem():
+    assert validate_fmu(str(harness.FMU)) == []
+
+
+def test_archive_layout():
+    with zipfile.ZipFile(harness.FMU) as z:
+        names = set(z.namelist())
+        assert {"modelDescription.xml", "binaries/linux64/DigitalHydrostaticTransmission.so",
+                "documentation/index.html"} <= names
+        doc = z.read("documentation/index.html").decode()
+    for v in VARS:
+        assert f"<code>{v}</code>" in doc, f"{v} is not documented"
+    assert "from fmpy import" in doc and "Equations" in doc
+
+
+def test_co_simulation_capabilities():
+    cs = MD.coSimulation
+    assert cs.modelIdentifier == "DigitalHydrostaticTransmission"
+    assert cs.canHandleVariableCommunicationStepSize
+    assert not cs.canBeInstantiatedOnlyOncePerProcess
+    assert MD.fmiVersion == "2.0"
+    de = MD.defaultExperiment
+    assert tuple(float(x) for x in (de.startTime, de.stopTime, de.tolerance, de.stepSize)) == (0.0, 2.0, 1e-6, 1e-3)
+
+
+@pytest.mark.parametrize("name", INPUTS)
+def test_inputs(name):
+    typ, variability, unit, start = INPUTS[name]
+    v = VARS[name]
+    assert (v.causality, v.type, v.variability) == ("input", typ, variability)
+    if typ == "Real":
+        assert v.unit == unit
+        assert float(v.start) == pytest.approx(start, rel=1e-9)
+    else:
+        assert v.start in (True, "true")
+    assert v.description
+
+
+def test_input_bounds():
+    assert float(VARS["pump_speed"].min) == 0.0
+    assert float(VARS["load_torque"].min) == 0.0
+    assert (float(VARS["valve_opening"].min), float(VARS["valve_opening"].max)) == (0.0, 1.0)
+    assert VARS["pump_speed"].displayUnit == "rpm"
+
+
+@pytest.mark.parametrize("name", OUTPUTS)
+def test_outputs(name):
+    v = VARS[name]
+    assert (v.causality, v.type, v.variability) == ("output", "Real", "continuous")
+    assert v.unit == OUTPUTS[name]
+    assert v.description
+
+
+@pytest.mark.parametrize("name", PARAMETERS)
+def test_parameters(name):
+    start, unit = PARAMETERS[name]
+    v = VARS[name]
+    assert v.causality == "parameter" and v.variability in ("fixed", "tunable")
+    if unit is None:
+        assert v.type == "Boolean" and v.start in (True, "true")
+    else:
+        assert v.unit == unit
+        assert float(v.start) == pytest.approx(start, rel=1e-12)
+    assert v.description
+
+
+def test_units_have_base_exponents_and_display_units():
+    units = {u.name: u for u in MD.unitDefinitions}
+    pa = units["Pa"].baseUnit
+    assert (pa.kg, pa.m, pa.s) == (1, -1, -2)
+    disp = {(u.name, d.name): d.factor for u in MD.unitDefinitions for d in u.displayUnits}
+    assert disp[("Pa", "bar")] == pytest.approx(1e-5)
+    assert disp[("rad/s", "rpm")] == pytest.approx(60 / (2 * math.pi))
+    assert disp[("m3/s", "l/min")] == pytest.approx(6e4)
+    assert disp[("m3/rad", "cm3/rev")] == pytest.approx(2 * math.pi * 1e6)
+    for v in MD.modelVariables:
+        if v.type == "Real":
+            assert v.unit in units, v.name
+
+
+def test_model_structure():
+    outs = {u.variable.name: u for u in MD.outputs}
+    assert set(OUTPUTS) <= set(outs)
+    direct = {u.variable.name: {d.name for d in u.dependencies} for u in MD.outputs}
+    assert direct["pump_pressure"] == set()
+    assert direct["valve_flow"] == {"valve_opening"}
+    assert direct["pump_flow"] == {"pump_speed", "pump1_on", "pump2_on", "pump3_on", "pump4_on"}
+    assert {u.variable.name for u in MD.initialUnknowns} == set(outs)

@@ -1,0 +1,82 @@
+"""The packaged FMU, driven by fmpy, against the independent scipy reference
+(tests/reference/reference.py, Radau at rtol 1e-10 with located events)."""
+
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+import harness
+
+OUTPUTS = [
+    "pump_pressure", "motor_pressure", "motor_speed", "relief_flow", "pump_flow",
+    "valve_flow", "pump_torque", "motor_torque", "E_pump", "E_load", "E_relief",
+    "E_valve", "E_leakage", "E_friction", "E_stored", "efficiency", "E_makeup",
+]
+LOSSES = ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"]
+
+
+# Below these ranges a signal counts as flat: its deviation is then judged
+# against this resolution (0.01 bar, 0.01 rpm, 1e-6 l/min, ...), not noise.
+FLOOR = {"pressure": 1e3, "speed": 1e-3, "flow": 1e-9, "torque": 1e-3, "E_": 1e-3, "efficiency": 1e-6}
+
+
+def deviation(res, ref, name):
+    """Largest deviation from the reference, as a fraction of the
+    reference's range over the scenario (floored for flat signals)."""
+    r = ref[name]
+    floor = next(v for k, v in FLOOR.items() if k in name)
+    span = max(np.ptp(r), floor)
+    return np.max(np.abs(res[name] - r)) / span, int(np.argmax(np.abs(res[name] - r)))
+
+
+_results = {}
+
+
+def run(name):
+    if name not in _results:
+        _results[name] = harness.simulate(harness.scenario(name), OUTPUTS)
+        traces = os.environ.get("DHT_TRACES")
+        if traces:
+            # For the second importer (tests/fmi_import), which must agree with fmpy.
+            res = _results[name]
+            cols = ["time"] + OUTPUTS
+            np.savetxt(
+                pathlib.Path(traces) / f"fmpy_{name}.csv",
+                np.column_stack([res[c] for c in cols]),
+                delimiter=",", header=",".join(cols), comments="", fmt="%.17g",
+            )
+    return _results[name]
+
+
+@pytest.mark.parametrize("name", harness.scenario_names())
+def test_outputs_match_the_reference(name):
+    ref = harness.load_reference(name)
+    res = run(name)
+    assert len(res["time"]) == len(ref["time"])
+    np.testing.assert_allclose(res["time"], ref["time"], atol=1e-9)
+    bad = []
+    for o in OUTPUTS:
+        dev, k = deviation(res, ref, o)
+        if dev > 1e-4:
+            bad.append(f"{o}: {dev:.2e} of range at t = {ref['time'][k]:.3f} s "
+                       f"(fmu {res[o][k]:.9g}, reference {ref[o][k]:.9g})")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("name", harness.scenario_names())
+def test_energy_balance_closes(name):
+    res = run(name)
+    supplied = res["E_pump"] + res["E_makeup"]
+    spent = sum(res[n] for n in LOSSES) + res["E_stored"] - res["E_stored"][0]
+    defect = np.abs(supplied - spent)
+    scale = np.maximum(np.abs(res["E_pump"]), 1.0)
+    worst = np.argmax(defect / scale)
+    assert defect[worst] <= 1e-6 * scale[worst], (
+        f"energy balance defect {defect[worst]:.3e} J at t = {res['time'][worst]:.3f} s "
+        f"(E_pump {res['E_pump'][worst]:.6g} J)"
+    )
+    assert np.all(res["E_makeup"] <= 1e-9)
+    eff = np.where(res["E_pump"] > 0, res["E_load"] / np.where(res["E_pump"] > 0, res["E_pump"], 1), 0)
+    np.testing.assert_allclose(res["efficiency"], eff, rtol=1e-12, atol=1e-15)

@@ -1,0 +1,46 @@
+//! Writes the .fmu archive: modelDescription.xml and the documentation from
+//! the variable table, and the release binary.
+
+use fmu_codegen::VariableTable;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub fn write_fmu(root: &Path) -> Result<PathBuf, String> {
+    let table_text = std::fs::read_to_string(root.join("modelDescription/variables.toml"))
+        .map_err(|e| e.to_string())?;
+    let table = VariableTable::parse(&table_text)?;
+    let id = &table.model.model_identifier;
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let lib = target.join("release/libdht.so");
+    let binary = std::fs::read(&lib).map_err(|e| format!("{}: {e}", lib.display()))?;
+    let template = std::fs::read_to_string(root.join("modelDescription/documentation.html"))
+        .map_err(|e| e.to_string())?;
+    let doc = template
+        .replace("{{VARIABLES}}", &table.html_variable_table())
+        .replace("{{GUID}}", &table.guid)
+        .replace("{{VERSION}}", &table.model.version);
+
+    let out_dir = root.join("fmu");
+    std::fs::create_dir_all(&out_dir).map_err(|e| e.to_string())?;
+    let path = out_dir.join(format!("{id}.fmu"));
+    let tmp = out_dir.join(format!(".{id}.fmu.tmp"));
+    let file = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
+    let mut zip = zip::ZipWriter::new(file);
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    let xml = table.model_description_xml();
+    let entries: [(String, &[u8]); 3] = [
+        ("modelDescription.xml".into(), xml.as_bytes()),
+        (format!("binaries/linux64/{id}.so"), &binary),
+        ("documentation/index.html".into(), doc.as_bytes()),
+    ];
+    for (name, data) in entries {
+        zip.start_file(name, opts).map_err(|e| e.to_string())?;
+        zip.write_all(data).map_err(|e| e.to_string())?;
+    }
+    zip.finish().map_err(|e| e.to_string())?;
+    std::fs::rename(&tmp, &path).map_err(|e| e.to_string())?;
+    Ok(path)
+}
