@@ -1,0 +1,177 @@
+use fmi::fmi2::import::Fmi2Import;
+use fmi::fmi2::instance::{CoSimulation, Common};
+use fmi::traits::FmiImport;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn fmu_path() -> PathBuf {
+    std::env::var_os("DHT_FMU")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("fmu/DigitalHydrostaticTransmission.fmu"))
+}
+
+/// A CSV with a header line: column name -> values.
+fn read_csv(path: &Path) -> Option<BTreeMap<String, Vec<f64>>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    let names: Vec<String> = lines.next()?.split(',').map(|s| s.trim().to_owned()).collect();
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for l in lines.filter(|l| !l.trim().is_empty()) {
+        for (c, v) in cols.iter_mut().zip(l.split(',')) {
+            c.push(v.trim().parse().expect("a number"));
+        }
+    }
+    Some(names.into_iter().zip(cols).collect())
+}
+
+const OUTPUTS: [&str; 17] = [
+    "pump_pressure", "motor_pressure", "motor_speed", "relief_flow", "pump_flow", "valve_flow",
+    "pump_torque", "motor_torque", "E_pump", "E_load", "E_relief", "E_valve", "E_leakage",
+    "E_friction", "E_stored", "efficiency", "E_makeup",
+];
+
+struct Fmu {
+    import: Fmi2Import,
+}
+
+impl Fmu {
+    fn load() -> Self {
+        let path = fmu_path();
+        assert!(path.exists(), "{} missing: run `cargo xtask fmu`", path.display());
+        Fmu {
+            import: fmi::import::from_path(&path).expect("the fmi crate imports the FMU"),
+        }
+    }
+
+    fn vr(&self, name: &str) -> u32 {
+        self.import
+            .model_description()
+            .model_variable_by_name(name)
+            .unwrap_or_else(|_| panic!("{name} is declared"))
+            .value_reference
+    }
+
+    fn set(&self, inst: &mut fmi::fmi2::instance::InstanceCS, values: &serde_json::Map<String, Value>) {
+        for (name, v) in values {
+            let vr = self.vr(name);
+            match v {
+                Value::Bool(b) => {
+                    inst.set_boolean(&[vr], &[*b as i32]).expect("setBoolean");
+                }
+                Value::Number(n) => {
+                    inst.set_real(&[vr], &[n.as_f64().unwrap()]).expect("setReal");
+                }
+                _ => panic!("unexpected value for {name}"),
+            }
+        }
+    }
+
+    /// Runs a scenario of tests/scenarios.json at its own 1 ms grid.
+    fn simulate(&self, sc: &Value, dt: f64) -> BTreeMap<String, Vec<f64>> {
+        let mut inst = self.import.instantiate_cs("fmi-crate", false, false).expect("instantiate");
+        inst.setup_experiment(None, 0.0, None).expect("setup");
+        inst.enter_initialization_mode().expect("enter init");
+        self.set(&mut inst, sc["parameters"].as_object().unwrap());
+        self.set(&mut inst, sc["inputs"].as_object().unwrap());
+        inst.exit_initialization_mode().expect("exit init");
+        let n = (sc["t_stop"].as_f64().unwrap() / dt).round() as usize;
+        let mut sched: BTreeMap<usize, serde_json::Map<String, Value>> = BTreeMap::new();
+        for c in sc["changes"].as_array().unwrap() {
+            let k = (c["t"].as_f64().unwrap() / dt).round() as usize;
+            sched.entry(k).or_default().extend(c["inputs"].as_object().unwrap().clone());
+        }
+        for r in sc["ramps"].as_array().unwrap() {
+            let (t0, t1) = (r["t0"].as_f64().unwrap(), r["t1"].as_f64().unwrap());
+            let (from, to) = (r["from"].as_f64().unwrap(), r["to"].as_f64().unwrap());
+            for k in (t0 / dt).round() as usize..=(t1 / dt).round() as usize {
+                let v = from + (to - from) * (k as f64 * dt - t0) / (t1 - t0);
+                sched.entry(k).or_default().insert(r["input"].as_str().unwrap().to_owned(), v.into());
+            }
+        }
+        let vrs: Vec<u32> = OUTPUTS.iter().map(|o| self.vr(o)).collect();
+        let mut out: BTreeMap<String, Vec<f64>> = OUTPUTS.iter().map(|o| (o.to_string(), Vec::new())).collect();
+        let mut vals = vec![0.0; vrs.len()];
+        let mut t = 0.0;
+        for k in 0..=n {
+            if let Some(s) = sched.get(&k) {
+                self.set(&mut inst, s);
+            }
+            inst.get_real(&vrs, &mut vals).expect("getReal");
+            for (o, v) in OUTPUTS.iter().zip(&vals) {
+                out.get_mut(*o).unwrap().push(*v);
+            }
+            if k == n {
+                break;
+            }
+            inst.do_step(t, dt, true).expect("doStep");
+            t = (k + 1) as f64 * dt;
+        }
+        inst.terminate().expect("terminate");
+        out
+    }
+}
+
+fn scenarios() -> Vec<Value> {
+    let text = std::fs::read_to_string(root().join("tests/scenarios.json")).unwrap();
+    let v: Value = serde_json::from_str(&text).unwrap();
+    v["scenarios"].as_array().unwrap().clone()
+}
+
+fn span(v: &[f64]) -> f64 {
+    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    hi - lo
+}
+
+#[test]
+fn the_fmi_crate_reads_the_model_description() {
+    let fmu = Fmu::load();
+    let md = fmu.import.model_description();
+    assert_eq!(md.fmi_version, "2.0");
+    assert_eq!(md.model_name, "DigitalHydrostaticTransmission");
+    assert!(md.co_simulation.is_some());
+    assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len());
+}
+
+#[test]
+fn both_importers_and_the_reference_agree() {
+    let fmu = Fmu::load();
+    let traces = std::env::var_os("DHT_TRACES").map(PathBuf::from);
+    let mut compared_with_fmpy = 0;
+    for sc in scenarios() {
+        let name = sc["name"].as_str().unwrap();
+        let res = fmu.simulate(&sc, 1e-3);
+        let reference = read_csv(&root().join(format!("tests/reference/{name}.csv")))
+            .unwrap_or_else(|| panic!("reference trace for {name}"));
+        for o in OUTPUTS {
+            let r = &reference[o];
+            let x = &res[o];
+            assert_eq!(r.len(), x.len(), "{name}/{o}: length");
+            let floor = if o.contains("pressure") { 1e3 } else if o.contains("flow") { 1e-9 } else { 1e-3 };
+            let s = span(r).max(floor);
+            let worst = r.iter().zip(x).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / s;
+            assert!(worst <= 1e-4, "{name}/{o}: {worst:e} of range from the reference");
+        }
+        if let Some(dir) = &traces {
+            let fmpy = read_csv(&dir.join(format!("fmpy_{name}.csv")))
+                .unwrap_or_else(|| panic!("fmpy trace for {name} in {}", dir.display()));
+            for o in OUTPUTS {
+                // Same binary, same inputs, same calls: the same numbers.
+                for (k, (a, b)) in fmpy[o].iter().zip(&res[o]).enumerate() {
+                    assert!(
+                        a == b || (a - b).abs() <= 1e-12 * a.abs().max(b.abs()),
+                        "{name}/{o}[{k}]: fmpy {a} vs fmi crate {b}"
+                    );
+                }
+            }
+            compared_with_fmpy += 1;
+        }
+    }
+    if traces.is_some() {
+        assert_eq!(compared_with_fmpy, scenarios().len());
+    }
+}
