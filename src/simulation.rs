@@ -119,7 +119,7 @@ impl Simulation {
             return Err(format!("start time {start} is not finite"));
         }
         if let Some(stop) = stop {
-            if !(stop >= start) {
+            if stop.is_nan() || stop < start {
                 return Err(format!("stop time {stop} is before start time {start}"));
             }
         }

@@ -228,6 +228,3 @@ fn guarded(
 fn barrier<T>(fallback: T, f: impl FnOnce() -> T) -> T {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or(fallback)
 }
-
-#[cfg(test)]
-mod tests;

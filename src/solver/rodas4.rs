@@ -4,6 +4,9 @@
 //! Stiffly accurate and L-stable, so the fast orifice modes are damped, not
 //! rung.
 
+// The coefficients are quoted to the digits Hairer and Wanner publish.
+#![allow(clippy::excessive_precision)]
+
 use super::{HybridSystem, Jacobian, Vector};
 use nalgebra::SMatrix;
 

@@ -19,7 +19,11 @@ fn fmu_path() -> PathBuf {
 fn read_csv(path: &Path) -> Option<BTreeMap<String, Vec<f64>>> {
     let text = std::fs::read_to_string(path).ok()?;
     let mut lines = text.lines();
-    let names: Vec<String> = lines.next()?.split(',').map(|s| s.trim().to_owned()).collect();
+    let names: Vec<String> = lines
+        .next()?
+        .split(',')
+        .map(|s| s.trim().to_owned())
+        .collect();
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     for l in lines.filter(|l| !l.trim().is_empty()) {
         for (c, v) in cols.iter_mut().zip(l.split(',')) {
@@ -30,9 +34,23 @@ fn read_csv(path: &Path) -> Option<BTreeMap<String, Vec<f64>>> {
 }
 
 const OUTPUTS: [&str; 17] = [
-    "pump_pressure", "motor_pressure", "motor_speed", "relief_flow", "pump_flow", "valve_flow",
-    "pump_torque", "motor_torque", "E_pump", "E_load", "E_relief", "E_valve", "E_leakage",
-    "E_friction", "E_stored", "efficiency", "E_makeup",
+    "pump_pressure",
+    "motor_pressure",
+    "motor_speed",
+    "relief_flow",
+    "pump_flow",
+    "valve_flow",
+    "pump_torque",
+    "motor_torque",
+    "E_pump",
+    "E_load",
+    "E_relief",
+    "E_valve",
+    "E_leakage",
+    "E_friction",
+    "E_stored",
+    "efficiency",
+    "E_makeup",
 ];
 
 struct Fmu {
@@ -42,7 +60,11 @@ struct Fmu {
 impl Fmu {
     fn load() -> Self {
         let path = fmu_path();
-        assert!(path.exists(), "{} missing: run `cargo xtask fmu`", path.display());
+        assert!(
+            path.exists(),
+            "{} missing: run `cargo xtask fmu`",
+            path.display()
+        );
         Fmu {
             import: fmi::import::from_path(&path).expect("the fmi crate imports the FMU"),
         }
@@ -56,7 +78,11 @@ impl Fmu {
             .value_reference
     }
 
-    fn set(&self, inst: &mut fmi::fmi2::instance::InstanceCS, values: &serde_json::Map<String, Value>) {
+    fn set(
+        &self,
+        inst: &mut fmi::fmi2::instance::InstanceCS,
+        values: &serde_json::Map<String, Value>,
+    ) {
         for (name, v) in values {
             let vr = self.vr(name);
             match v {
@@ -64,7 +90,8 @@ impl Fmu {
                     inst.set_boolean(&[vr], &[*b as i32]).expect("setBoolean");
                 }
                 Value::Number(n) => {
-                    inst.set_real(&[vr], &[n.as_f64().unwrap()]).expect("setReal");
+                    inst.set_real(&[vr], &[n.as_f64().unwrap()])
+                        .expect("setReal");
                 }
                 _ => panic!("unexpected value for {name}"),
             }
@@ -73,7 +100,10 @@ impl Fmu {
 
     /// Runs a scenario of tests/scenarios.json at its own 1 ms grid.
     fn simulate(&self, sc: &Value, dt: f64) -> BTreeMap<String, Vec<f64>> {
-        let mut inst = self.import.instantiate_cs("fmi-crate", false, false).expect("instantiate");
+        let mut inst = self
+            .import
+            .instantiate_cs("fmi-crate", false, false)
+            .expect("instantiate");
         inst.setup_experiment(None, 0.0, None).expect("setup");
         inst.enter_initialization_mode().expect("enter init");
         self.set(&mut inst, sc["parameters"].as_object().unwrap());
@@ -83,18 +113,27 @@ impl Fmu {
         let mut sched: BTreeMap<usize, serde_json::Map<String, Value>> = BTreeMap::new();
         for c in sc["changes"].as_array().unwrap() {
             let k = (c["t"].as_f64().unwrap() / dt).round() as usize;
-            sched.entry(k).or_default().extend(c["inputs"].as_object().unwrap().clone());
+            sched
+                .entry(k)
+                .or_default()
+                .extend(c["inputs"].as_object().unwrap().clone());
         }
         for r in sc["ramps"].as_array().unwrap() {
             let (t0, t1) = (r["t0"].as_f64().unwrap(), r["t1"].as_f64().unwrap());
             let (from, to) = (r["from"].as_f64().unwrap(), r["to"].as_f64().unwrap());
             for k in (t0 / dt).round() as usize..=(t1 / dt).round() as usize {
                 let v = from + (to - from) * (k as f64 * dt - t0) / (t1 - t0);
-                sched.entry(k).or_default().insert(r["input"].as_str().unwrap().to_owned(), v.into());
+                sched
+                    .entry(k)
+                    .or_default()
+                    .insert(r["input"].as_str().unwrap().to_owned(), v.into());
             }
         }
         let vrs: Vec<u32> = OUTPUTS.iter().map(|o| self.vr(o)).collect();
-        let mut out: BTreeMap<String, Vec<f64>> = OUTPUTS.iter().map(|o| (o.to_string(), Vec::new())).collect();
+        let mut out: BTreeMap<String, Vec<f64>> = OUTPUTS
+            .iter()
+            .map(|o| (o.to_string(), Vec::new()))
+            .collect();
         let mut vals = vec![0.0; vrs.len()];
         let mut t = 0.0;
         for k in 0..=n {
@@ -123,7 +162,11 @@ fn scenarios() -> Vec<Value> {
 }
 
 fn span(v: &[f64]) -> f64 {
-    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
     hi - lo
 }
 
@@ -151,10 +194,24 @@ fn both_importers_and_the_reference_agree() {
             let r = &reference[o];
             let x = &res[o];
             assert_eq!(r.len(), x.len(), "{name}/{o}: length");
-            let floor = if o.contains("pressure") { 1e3 } else if o.contains("flow") { 1e-9 } else { 1e-3 };
+            let floor = if o.contains("pressure") {
+                1e3
+            } else if o.contains("flow") {
+                1e-9
+            } else {
+                1e-3
+            };
             let s = span(r).max(floor);
-            let worst = r.iter().zip(x).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / s;
-            assert!(worst <= 1e-4, "{name}/{o}: {worst:e} of range from the reference");
+            let worst = r
+                .iter()
+                .zip(x)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+                / s;
+            assert!(
+                worst <= 1e-4,
+                "{name}/{o}: {worst:e} of range from the reference"
+            );
         }
         if let Some(dir) = &traces {
             let fmpy = read_csv(&dir.join(format!("fmpy_{name}.csv")))

@@ -1,0 +1,109 @@
+//! doStep, and the getReal/setReal calls around it, allocate nothing: a
+//! counting global allocator watches a whole start-up driven through the C
+//! functions, with input changes and switching events.
+
+use dht::fmi2::types::*;
+use dht::variables::{vr, GUID};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+extern "C" {
+    fn fmi2Instantiate(
+        n: fmi2String,
+        t: fmi2Type,
+        g: fmi2String,
+        r: fmi2String,
+        f: *const fmi2CallbackFunctions,
+        v: fmi2Boolean,
+        l: fmi2Boolean,
+    ) -> fmi2Component;
+    fn fmi2SetupExperiment(
+        c: fmi2Component,
+        td: fmi2Boolean,
+        t: f64,
+        s: f64,
+        sd: fmi2Boolean,
+        st: f64,
+    ) -> fmi2Status;
+    fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2DoStep(c: fmi2Component, t: f64, h: f64, n: fmi2Boolean) -> fmi2Status;
+    fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status;
+    fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
+    fn fmi2SetBoolean(
+        c: fmi2Component,
+        vr: *const u32,
+        n: usize,
+        v: *const fmi2Boolean,
+    ) -> fmi2Status;
+    fn fmi2FreeInstance(c: fmi2Component);
+}
+
+#[test]
+fn a_simulation_allocates_nothing_per_step() {
+    let callbacks = fmi2CallbackFunctions {
+        logger: None,
+        allocateMemory: None,
+        freeMemory: None,
+        stepFinished: None,
+        componentEnvironment: std::ptr::null_mut(),
+    };
+    let guid = std::ffi::CString::new(GUID).unwrap();
+    unsafe {
+        let c = fmi2Instantiate(
+            c"a".as_ptr(),
+            fmi2CoSimulation,
+            guid.as_ptr(),
+            c"".as_ptr(),
+            &callbacks,
+            0,
+            0,
+        );
+        assert!(!c.is_null());
+        assert_eq!(fmi2SetupExperiment(c, 1, 1e-6, 0.0, 0, 0.0), fmi2OK);
+        assert_eq!(fmi2EnterInitializationMode(c), fmi2OK);
+        assert_eq!(fmi2ExitInitializationMode(c), fmi2OK);
+        let outs: Vec<u32> = (vr::PUMP_PRESSURE..=vr::E_MAKEUP).collect();
+        let mut vals = vec![0.0; outs.len()];
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        for k in 0..3000 {
+            let t = k as f64 * 1e-3;
+            if k == 1000 {
+                fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2False);
+                fmi2SetReal(c, &vr::LOAD_TORQUE, 1, &30.0);
+            }
+            if k == 2000 {
+                fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2True);
+                fmi2SetReal(c, &vr::VALVE_OPENING, 1, &0.3);
+            }
+            assert_eq!(fmi2DoStep(c, t, 1e-3, 1), fmi2OK);
+            assert_eq!(
+                fmi2GetReal(c, outs.as_ptr(), outs.len(), vals.as_mut_ptr()),
+                fmi2OK
+            );
+        }
+        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        fmi2FreeInstance(c);
+        assert_eq!(after - before, 0, "allocations during 3000 doSteps");
+    }
+}
