@@ -164,7 +164,7 @@ def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=FMU, steps_per_point=1):
             break
         for j in range(steps_per_point):
             f.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-            t = k * dt + (j + 1) * h
+            t = (k * steps_per_point + j + 1) * h
     inst.free()
     res = {o: out[:, i] for i, o in enumerate(outputs)}
     res["time"] = np.arange(n + 1) * dt
