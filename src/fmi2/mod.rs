@@ -228,3 +228,49 @@ fn guarded(
 fn barrier<T>(fallback: T, f: impl FnOnce() -> T) -> T {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or(fallback)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn instance() -> *mut Instance {
+        let callbacks = fmi2CallbackFunctions {
+            logger: None,
+            allocateMemory: None,
+            freeMemory: None,
+            stepFinished: None,
+            componentEnvironment: std::ptr::null_mut(),
+        };
+        Box::into_raw(Box::new(Instance::new(c"t".into(), &callbacks, false)))
+    }
+
+    #[test]
+    fn a_panic_becomes_fmi2error_and_the_error_state() {
+        let p = instance();
+        let s = guarded(p as fmi2Component, "fmi2Test", ANY, |_| panic!("boom"));
+        assert_eq!(s, fmi2Error);
+        let inst = unsafe { Box::from_raw(p) };
+        assert_eq!(inst.state, State::Error);
+    }
+
+    #[test]
+    fn calls_outside_their_states_are_refused() {
+        let p = instance();
+        let mut ran = false;
+        let s = guarded(
+            p as fmi2Component,
+            "fmi2DoStep",
+            State::StepComplete as u32,
+            |_| {
+                ran = true;
+                fmi2OK
+            },
+        );
+        assert_eq!((s, ran), (fmi2Error, false));
+        assert_eq!(
+            guarded(std::ptr::null_mut(), "fmi2DoStep", ANY, |_| fmi2OK),
+            fmi2Error
+        );
+        drop(unsafe { Box::from_raw(p) });
+    }
+}

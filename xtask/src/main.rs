@@ -28,6 +28,45 @@ fn run(cmd: &mut Command) -> Result<(), String> {
     }
 }
 
+/// Runs a test command, echoing its output, and adds up the passed and
+/// failed counts its runner reports (cargo test's `test result:` lines,
+/// pytest's closing line).
+fn run_counted(cmd: &mut Command, totals: &mut (u64, u64)) -> Result<(), String> {
+    use std::io::{BufRead, BufReader};
+    eprintln!("+ {}", describe(cmd));
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", describe(cmd)))?;
+    for line in BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.map_err(|e| e.to_string())?;
+        println!("{line}");
+        let count = |word: &str| -> u64 {
+            let words: Vec<&str> = line
+                .split([' ', ',', ';'])
+                .filter(|w| !w.is_empty())
+                .collect();
+            words
+                .windows(2)
+                .find(|w| w[1] == word)
+                .and_then(|w| w[0].parse().ok())
+                .unwrap_or(0)
+        };
+        let pytest_summary =
+            line.contains(" in ") && (line.contains(" passed") || line.contains(" failed"));
+        if line.starts_with("test result:") || pytest_summary {
+            totals.0 += count("passed");
+            totals.1 += count("failed");
+        }
+    }
+    let status = child.wait().map_err(|e| e.to_string())?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{}` failed ({status})", describe(cmd)))
+    }
+}
+
 fn describe(cmd: &Command) -> String {
     let mut s = cmd.get_program().to_string_lossy().into_owned();
     for a in cmd.get_args() {
@@ -141,13 +180,17 @@ fn task_test() -> Result<(), String> {
         "-D",
         "warnings",
     ]))?;
-    run(cargo().args([
-        "test",
-        "--workspace",
-        "--exclude",
-        "fmi-import-check",
-        "--quiet",
-    ]))?;
+    let mut totals = (0, 0);
+    run_counted(
+        cargo().args([
+            "test",
+            "--workspace",
+            "--exclude",
+            "fmi-import-check",
+            "--quiet",
+        ]),
+        &mut totals,
+    )?;
     let fmu = task_fmu()?;
     let python = venv()?;
     let traces = root().join("target/importer-traces");
@@ -164,12 +207,16 @@ fn task_test() -> Result<(), String> {
         ])
         .env("DHT_FMU", &fmu)
         .env("DHT_TRACES", &traces);
-    run(&mut c)?;
-    run(cargo()
-        .args(["test", "--package", "fmi-import-check", "--quiet"])
-        .env("DHT_FMU", &fmu)
-        .env("DHT_TRACES", &traces))?;
-    eprintln!("all checks passed");
+    run_counted(&mut c, &mut totals)?;
+    run_counted(
+        cargo()
+            .args(["test", "--package", "fmi-import-check", "--quiet"])
+            .env("DHT_FMU", &fmu)
+            .env("DHT_TRACES", &traces),
+        &mut totals,
+    )?;
+    // One closing line that sums up every runner above.
+    println!("{} passed, {} failed", totals.0, totals.1);
     Ok(())
 }
 
