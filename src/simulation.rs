@@ -21,7 +21,7 @@ pub enum Taken {
 }
 
 /// Switchings recorded during the last step, for the event log.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EventRecord {
     pub count: usize,
     pub first: [(usize, f64); 8],
@@ -58,7 +58,7 @@ pub struct StepFailure {
     pub time_reached: f64,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Simulation {
     pub model: Model,
     /// Inputs as last set; they reach the model at the next step or output read.
@@ -162,6 +162,7 @@ impl Simulation {
     pub fn initialize(&mut self) -> Result<(), String> {
         self.prepare_initial_state();
         self.integrator = Self::integrator_for(self.tolerance);
+        self.integrator.max_steps = self.model.params.max_internal_steps.max(1) as u64;
         // Make the modes consistent with the initial state before the first step.
         self.integrator
             .settle(&mut self.model, self.time, &mut self.x)
@@ -320,6 +321,133 @@ impl Simulation {
         Ok(taken)
     }
 
+    pub fn get_integer(&mut self, vr: u32) -> Option<i32> {
+        let v = variable(vr)?;
+        match v.causality {
+            Causality::Parameter => self.model.params.integer(vr),
+            Causality::Input => self.pending.integer(vr),
+            Causality::Output => self.outputs().integer(vr),
+        }
+    }
+
+    pub fn set_integer(&mut self, vr: u32, value: i32) -> Result<Taken, String> {
+        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+        if v.var_type != VarType::Integer {
+            return Err(format!(
+                "{} (value reference {vr}) is not an Integer",
+                v.name
+            ));
+        }
+        if v.causality == Causality::Parameter && self.initialized {
+            return Err(format!(
+                "{} is a fixed parameter and cannot change after initialisation",
+                v.name
+            ));
+        }
+        let x = value as f64;
+        if x < v.min || x > v.max {
+            return Err(format!(
+                "{} = {value} is out of range [{}, {}]; value kept",
+                v.name, v.min, v.max
+            ));
+        }
+        let slot = match v.causality {
+            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Parameter => self.model.params.integer_mut(vr),
+            Causality::Input => self.pending.integer_mut(vr),
+        };
+        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        Ok(Taken::Exactly)
+    }
+
+    /// Checks every field of a state that came from outside (a deserialized
+    /// FMU state): values in their declared ranges, finite numbers, modes
+    /// that agree with the state. Returns the first problem found.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::variables::VARIABLES;
+        for v in VARIABLES
+            .iter()
+            .filter(|v| v.causality != Causality::Output)
+        {
+            // Inputs are checked as set and as in force.
+            let sources: &[(&Inputs, &str)] = &[
+                (&self.pending, "input"),
+                (&self.model.inputs, "active input"),
+            ];
+            let values: Vec<(Option<f64>, &str)> = match (v.causality, v.var_type) {
+                (Causality::Parameter, VarType::Real) => {
+                    vec![(self.model.params.real(v.vr), "parameter")]
+                }
+                (Causality::Parameter, VarType::Integer) => {
+                    vec![(self.model.params.integer(v.vr).map(f64::from), "parameter")]
+                }
+                (Causality::Input, VarType::Real) => {
+                    sources.iter().map(|(i, w)| (i.real(v.vr), *w)).collect()
+                }
+                (Causality::Input, VarType::Integer) => sources
+                    .iter()
+                    .map(|(i, w)| (i.integer(v.vr).map(f64::from), *w))
+                    .collect(),
+                _ => continue,
+            };
+            for (value, what) in values {
+                let x = value.ok_or_else(|| format!("{} is missing", v.name))?;
+                if !x.is_finite() || x < v.min || x > v.max || (v.positive && x <= v.min) {
+                    return Err(format!(
+                        "{what} {} = {x} is out of its declared range",
+                        v.name
+                    ));
+                }
+            }
+        }
+        let all_finite = |name: &str, vals: &[f64]| {
+            if vals.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(format!("{name} is not finite"))
+            }
+        };
+        all_finite("the state", self.x.as_slice())?;
+        all_finite("the energy integrals", self.q.as_slice())?;
+        all_finite(
+            "the clock",
+            &[self.time, self.start_time, self.model.valves.t_ref],
+        )?;
+        if let Some(stop) = self.stop_time {
+            if stop.is_nan() || stop < self.start_time {
+                return Err("the stop time is before the start time".into());
+            }
+        }
+        if self.time < self.start_time || self.model.valves.t_ref > self.time {
+            return Err("the clock runs backwards".into());
+        }
+        if !(TOLERANCE_RANGE.0..=TOLERANCE_RANGE.1).contains(&self.tolerance) {
+            return Err(format!(
+                "tolerance {} is outside the accepted range",
+                self.tolerance
+            ));
+        }
+        if self
+            .model
+            .valves
+            .y_ref
+            .iter()
+            .any(|y| !(0.0..=1.0).contains(y))
+        {
+            return Err("a valve position is outside [0, 1]".into());
+        }
+        if self.model.modes.stuck && self.x[model::WS] != 0.0 {
+            return Err("the shaft is held by stiction but turning".into());
+        }
+        if self.x[model::WS] < 0.0 {
+            return Err("the motor turns backwards".into());
+        }
+        self.integrator
+            .validate()
+            .map_err(|e| format!("integrator: {e}"))?;
+        Ok(())
+    }
+
     pub fn set_boolean(&mut self, vr: u32, value: bool) -> Result<Taken, String> {
         let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
         if v.var_type != VarType::Boolean {
@@ -415,7 +543,14 @@ impl Simulation {
             }
             Err(e) => {
                 (self.model, self.x, self.q, self.integrator, self.time) = saved;
-                Err(fail(e.to_string(), e.time()))
+                let reason = match e {
+                    SolverError::TooManySteps { .. } => format!(
+                        "the step needs more than max_internal_steps = {} internal steps",
+                        self.model.params.max_internal_steps
+                    ),
+                    e => e.to_string(),
+                };
+                Err(fail(reason, e.time()))
             }
         }
     }

@@ -4,6 +4,7 @@
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VarType {
     Real,
+    Integer,
     Boolean,
 }
 

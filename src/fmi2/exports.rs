@@ -8,6 +8,7 @@
     clippy::not_unsafe_ptr_arg_deref
 )]
 
+use super::state::{self, Snapshot};
 use super::types::*;
 use super::{barrier, guarded, log_to, Instance, State, ANY, CONFIGURING, INITIALIZED};
 use crate::simulation::{FailureKind, Taken};
@@ -285,16 +286,21 @@ pub unsafe extern "C" fn fmi2GetInteger(
     value: *mut fmi2Integer,
 ) -> fmi2Status {
     guarded(c, "fmi2GetInteger", READABLE, |inst| {
-        let (Some(vrs), Some(_)) = (slice(vr, nvr), slice_mut(value, nvr)) else {
+        let (Some(vrs), Some(out)) = (slice(vr, nvr), slice_mut(value, nvr)) else {
             return null_array(inst, "fmi2GetInteger");
         };
-        match vrs.first() {
-            None => fmi2OK,
-            Some(r) => inst.fail(
-                fmi2Error,
-                &format!("fmi2GetInteger: no Integer variable has value reference {r}"),
-            ),
+        for (slot, &r) in out.iter_mut().zip(vrs) {
+            match inst.sim.get_integer(r) {
+                Some(v) => *slot = v,
+                None => {
+                    return inst.fail(
+                        fmi2Error,
+                        &format!("fmi2GetInteger: value reference {r} is not an Integer variable"),
+                    )
+                }
+            }
         }
+        fmi2OK
     })
 }
 
@@ -374,16 +380,11 @@ pub unsafe extern "C" fn fmi2SetInteger(
     value: *const fmi2Integer,
 ) -> fmi2Status {
     guarded(c, "fmi2SetInteger", SETTABLE, |inst| {
-        let (Some(vrs), Some(_)) = (slice(vr, nvr), slice(value, nvr)) else {
+        let (Some(vrs), Some(vals)) = (slice(vr, nvr), slice(value, nvr)) else {
             return null_array(inst, "fmi2SetInteger");
         };
-        match vrs.first() {
-            None => fmi2OK,
-            Some(r) => inst.fail(
-                fmi2Error,
-                &format!("fmi2SetInteger: no Integer variable has value reference {r}"),
-            ),
-        }
+        let r = inst.sim.set_all(vrs, vals, |s, r, v| s.set_integer(r, v));
+        set_status(inst, "fmi2SetInteger", r)
     })
 }
 
@@ -553,6 +554,145 @@ pub unsafe extern "C" fn fmi2GetStringStatus(
     })
 }
 
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+    guarded(c, "fmi2GetFMUstate", ANY, |inst| {
+        if s.is_null() {
+            return inst.fail(fmi2Error, "fmi2GetFMUstate: NULL FMUstate pointer");
+        }
+        let mut slot = *s as *mut Snapshot;
+        let snap = inst.snapshot();
+        inst.keep_state(&mut slot, snap);
+        *s = slot as fmi2FMUstate;
+        fmi2OK
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
+    guarded(c, "fmi2SetFMUstate", ANY, |inst| {
+        match inst.state_ref(s as *mut Snapshot) {
+        Some(snap) => {
+            let snap = snap.clone();
+            inst.restore(&snap);
+            fmi2OK
+        }
+        None => inst.fail(
+            fmi2Error,
+            "fmi2SetFMUstate: not an FMU state of this instance (NULL, freed, or from another instance); state unchanged",
+        ),
+    }
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+    guarded(c, "fmi2FreeFMUstate", ANY, |inst| {
+        if s.is_null() || (*s).is_null() {
+            return fmi2OK; // nothing to free, as for free(NULL)
+        }
+        if inst.free_state(*s as *mut Snapshot) {
+            *s = std::ptr::null_mut();
+            fmi2OK
+        } else {
+            inst.fail(
+                fmi2Error,
+                "fmi2FreeFMUstate: not an FMU state of this instance",
+            )
+        }
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
+    c: fmi2Component,
+    s: fmi2FMUstate,
+    size: *mut usize,
+) -> fmi2Status {
+    guarded(c, "fmi2SerializedFMUstateSize", ANY, |inst| {
+        if size.is_null() {
+            return null_array(inst, "fmi2SerializedFMUstateSize");
+        }
+        let Some(snap) = inst.state_ref(s as *mut Snapshot) else {
+            return inst.fail(
+                fmi2Error,
+                "fmi2SerializedFMUstateSize: not an FMU state of this instance",
+            );
+        };
+        match state::serialize(snap) {
+            Ok(bytes) => {
+                *size = bytes.len();
+                fmi2OK
+            }
+            Err(e) => inst.fail(fmi2Error, &format!("fmi2SerializedFMUstateSize: {e}")),
+        }
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SerializeFMUstate(
+    c: fmi2Component,
+    s: fmi2FMUstate,
+    buffer: *mut fmi2Byte,
+    size: usize,
+) -> fmi2Status {
+    guarded(c, "fmi2SerializeFMUstate", ANY, |inst| {
+        let Some(snap) = inst.state_ref(s as *mut Snapshot) else {
+            return inst.fail(
+                fmi2Error,
+                "fmi2SerializeFMUstate: not an FMU state of this instance",
+            );
+        };
+        let bytes = match state::serialize(snap) {
+            Ok(b) => b,
+            Err(e) => return inst.fail(fmi2Error, &format!("fmi2SerializeFMUstate: {e}")),
+        };
+        if size < bytes.len() {
+            return inst.fail(
+                fmi2Error,
+                &format!(
+                    "fmi2SerializeFMUstate: buffer of {size} bytes, {} needed",
+                    bytes.len()
+                ),
+            );
+        }
+        let Some(out) = slice_mut(buffer as *mut u8, bytes.len()) else {
+            return null_array(inst, "fmi2SerializeFMUstate");
+        };
+        out.copy_from_slice(&bytes);
+        fmi2OK
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
+    c: fmi2Component,
+    buffer: *const fmi2Byte,
+    size: usize,
+    s: *mut fmi2FMUstate,
+) -> fmi2Status {
+    guarded(c, "fmi2DeSerializeFMUstate", ANY, |inst| {
+        if s.is_null() {
+            return inst.fail(fmi2Error, "fmi2DeSerializeFMUstate: NULL FMUstate pointer");
+        }
+        let Some(bytes) = slice(buffer as *const u8, size) else {
+            return null_array(inst, "fmi2DeSerializeFMUstate");
+        };
+        match state::deserialize(bytes) {
+            Ok(snap) => {
+                let mut slot = *s as *mut Snapshot;
+                inst.keep_state(&mut slot, snap);
+                *s = slot as fmi2FMUstate;
+                fmi2OK
+            }
+            Err(e) => inst.fail(
+                fmi2Error,
+                &format!("fmi2DeSerializeFMUstate: refused ({e}); no FMU state was changed"),
+            ),
+        }
+    })
+}
+
 /// Functions this version declares unsupported in modelDescription.xml:
 /// exported because importers resolve every symbol, refused with a reason.
 macro_rules! unsupported {
@@ -567,12 +707,6 @@ macro_rules! unsupported {
     };
 }
 
-unsupported!(fmi2GetFMUstate, "FMU state is not supported yet (canGetAndSetFMUstate = false)", (_s: *mut fmi2FMUstate));
-unsupported!(fmi2SetFMUstate, "FMU state is not supported yet (canGetAndSetFMUstate = false)", (_s: fmi2FMUstate));
-unsupported!(fmi2FreeFMUstate, "FMU state is not supported yet (canGetAndSetFMUstate = false)", (_s: *mut fmi2FMUstate));
-unsupported!(fmi2SerializedFMUstateSize, "FMU state serialization is not supported yet (canSerializeFMUstate = false)", (_s: fmi2FMUstate, _n: *mut usize));
-unsupported!(fmi2SerializeFMUstate, "FMU state serialization is not supported yet (canSerializeFMUstate = false)", (_s: fmi2FMUstate, _b: *mut fmi2Byte, _n: usize));
-unsupported!(fmi2DeSerializeFMUstate, "FMU state serialization is not supported yet (canSerializeFMUstate = false)", (_b: *const fmi2Byte, _n: usize, _s: *mut fmi2FMUstate));
 unsupported!(fmi2GetDirectionalDerivative, "directional derivatives are not provided yet (providesDirectionalDerivative = false)",
     (_u: *const fmi2ValueReference, _nu: usize, _z: *const fmi2ValueReference, _nz: usize, _dz: *const fmi2Real, _dv: *mut fmi2Real));
 unsupported!(fmi2SetRealInputDerivatives, "input derivatives are not used (canInterpolateInputs = false)",

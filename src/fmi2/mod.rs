@@ -6,6 +6,7 @@
 #![allow(non_upper_case_globals)]
 
 mod exports;
+pub mod state;
 pub mod types;
 
 use crate::simulation::{EventRecord, Simulation};
@@ -16,7 +17,7 @@ use types::*;
 
 /// The states of the FMI 2.0 co-simulation state machine, as bits so that
 /// each function can name the states it is allowed in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(u32)]
 pub enum State {
     Instantiated = 1,
@@ -41,6 +42,18 @@ pub struct Instance {
     pub state: State,
     pub sim: Simulation,
     pub last_successful_time: f64,
+    /// The FMU states this instance handed out and has not freed: only
+    /// these are accepted back, so a stale or foreign pointer is refused.
+    states: Vec<*mut state::Snapshot>,
+}
+
+impl Drop for Instance {
+    fn drop(&mut self) {
+        for p in self.states.drain(..) {
+            // SAFETY: every pointer here came from Box::into_raw and is live.
+            drop(unsafe { Box::from_raw(p) });
+        }
+    }
 }
 
 fn category_bit(name: &str) -> Option<u32> {
@@ -69,6 +82,56 @@ impl Instance {
             state: State::Instantiated,
             sim: Simulation::new(),
             last_successful_time: 0.0,
+            states: Vec::new(),
+        }
+    }
+
+    pub fn snapshot(&self) -> state::Snapshot {
+        state::Snapshot {
+            sim: self.sim.clone(),
+            state: self.state,
+            last_successful_time: self.last_successful_time,
+        }
+    }
+
+    pub fn restore(&mut self, s: &state::Snapshot) {
+        self.sim.clone_from(&s.sim);
+        self.state = s.state;
+        self.last_successful_time = s.last_successful_time;
+    }
+
+    /// Stores `snap` in the FMU state `*slot` if that is one of ours, else in
+    /// a new one, which `*slot` then points to.
+    pub(crate) fn keep_state(&mut self, slot: &mut *mut state::Snapshot, snap: state::Snapshot) {
+        if self.owns_state(*slot) {
+            // SAFETY: owned and live (checked above).
+            unsafe { **slot = snap };
+        } else {
+            let p = Box::into_raw(Box::new(snap));
+            self.states.push(p);
+            *slot = p;
+        }
+    }
+
+    pub(crate) fn owns_state(&self, p: *mut state::Snapshot) -> bool {
+        !p.is_null() && self.states.contains(&p)
+    }
+
+    /// The FMU state behind `p`, if this instance made it and has not freed it.
+    pub(crate) fn state_ref(&self, p: *mut state::Snapshot) -> Option<&state::Snapshot> {
+        // SAFETY: owned and live.
+        self.owns_state(p).then(|| unsafe { &*p })
+    }
+
+    pub(crate) fn free_state(&mut self, p: *mut state::Snapshot) -> bool {
+        match self.states.iter().position(|&q| q == p) {
+            Some(i) => {
+                self.states.swap_remove(i);
+                // SAFETY: it was ours and is removed from the list first.
+                drop(unsafe { Box::from_raw(p) });
+                true
+            }
+            None => false,
         }
     }
 

@@ -48,7 +48,7 @@ const SPEED_SCALE: f64 = 10.0;
 const TORQUE_SCALE: f64 = 10.0;
 
 /// The discrete state, switched only at located events.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Modes {
     /// The motor shaft is held by stiction (w_s = 0).
     pub stuck: bool,
@@ -62,7 +62,7 @@ pub struct Modes {
 
 /// The on/off valve positions y_i in closed form: with the commands s_i
 /// constant since `t_ref`, y_i(t) = s_i + (y_i(t_ref) - s_i) exp(-(t - t_ref)/T_v).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Valves {
     pub y_ref: [f64; 4],
     pub t_ref: f64,
@@ -84,7 +84,7 @@ pub fn orifice(x: f64, dp_t: f64) -> (f64, f64) {
     }
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Model {
     pub params: Parameters,
     pub inputs: Inputs,

@@ -58,7 +58,7 @@ pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
 }
 
 /// Work counters, cumulative over the integrator's life.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Stats {
     pub steps: u64,
     pub rejected: u64,
@@ -112,7 +112,7 @@ impl std::fmt::Display for SolverError {
 }
 
 /// The whole integrator state: plain data, so an FMU state is a copy of it.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Integrator<const N: usize, const Q: usize> {
     pub rtol: f64,
     pub atol_x: Vector<N>,
@@ -149,6 +149,29 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
             rejected_last: false,
             stats: Stats::default(),
         }
+    }
+
+    /// Checks the fields of an integrator state that came from outside.
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = |x: f64| x.is_finite() && x >= 0.0;
+        if !(ok(self.rtol) && self.rtol > 0.0) {
+            return Err("relative tolerance".into());
+        }
+        if !self
+            .atol_x
+            .iter()
+            .chain(self.atol_q.iter())
+            .all(|&a| ok(a) && a > 0.0)
+        {
+            return Err("absolute tolerances".into());
+        }
+        if !(ok(self.h) && ok(self.h_min) && ok(self.h_old) && ok(self.err_old)) {
+            return Err("step size history".into());
+        }
+        if self.max_steps == 0 {
+            return Err("step budget".into());
+        }
+        Ok(())
     }
 
     /// Forget the error history: the next step starts afresh. Called where

@@ -11,6 +11,7 @@ use toml::{Table, Value};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VarType {
     Real,
+    Integer,
     Boolean,
 }
 
@@ -239,6 +240,7 @@ impl VariableTable {
             let var_type = match req_str(v, "type", &ctx)?.as_str() {
                 "Real" => VarType::Real,
                 "Boolean" => VarType::Boolean,
+                "Integer" => VarType::Integer,
                 t => return Err(format!("{ctx}: unsupported type {t}")),
             };
             let unit = opt_str(v, "unit");
@@ -257,6 +259,14 @@ impl VariableTable {
             }
             let (start_real, start_bool) = match (var_type, v.get("start")) {
                 (VarType::Real, Some(s)) => (Some(as_f64(s).ok_or(format!("{ctx}: start"))?), None),
+                (VarType::Integer, Some(s)) => (
+                    Some(
+                        s.as_integer()
+                            .ok_or(format!("{ctx}: start must be an integer"))?
+                            as f64,
+                    ),
+                    None,
+                ),
                 (VarType::Boolean, Some(s)) => {
                     (None, Some(s.as_bool().ok_or(format!("{ctx}: start"))?))
                 }
@@ -358,7 +368,7 @@ impl VariableTable {
         );
         let _ = writeln!(
             x,
-            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#,
+            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>"#,
             esc(&m.model_identifier)
         );
         let _ = writeln!(x, "  <UnitDefinitions>");
@@ -397,10 +407,10 @@ impl VariableTable {
         for (i, v) in self.variables.iter().enumerate() {
             let (causality, variability) = match (v.causality, v.var_type) {
                 (Causality::Parameter, _) => ("parameter", "fixed"),
-                (Causality::Input, VarType::Boolean) => ("input", "discrete"),
+                (Causality::Input, VarType::Boolean | VarType::Integer) => ("input", "discrete"),
                 (Causality::Input, VarType::Real) => ("input", "continuous"),
                 (Causality::Output, VarType::Real) => ("output", "continuous"),
-                (Causality::Output, VarType::Boolean) => ("output", "discrete"),
+                (Causality::Output, VarType::Boolean | VarType::Integer) => ("output", "discrete"),
             };
             let initial = match v.causality {
                 Causality::Parameter => r#" initial="exact""#,
@@ -434,6 +444,15 @@ impl VariableTable {
                         let _ = write!(a, r#" start="{s:?}""#);
                     }
                     let _ = writeln!(x, "      <Real{a}/>");
+                }
+                VarType::Integer => {
+                    let mut a = String::new();
+                    for (attr, val) in [("min", v.min), ("max", v.max), ("start", v.start_real)] {
+                        if let Some(val) = val {
+                            let _ = write!(a, r#" {attr}="{}""#, val as i64);
+                        }
+                    }
+                    let _ = writeln!(x, "      <Integer{a}/>");
                 }
                 VarType::Boolean => {
                     let s = v
@@ -553,12 +572,16 @@ impl VariableTable {
                 .iter()
                 .filter(|v| v.causality == causality)
                 .collect();
-            let _ = writeln!(r, "#[derive(Clone, Debug, PartialEq)]");
+            let _ = writeln!(
+                r,
+                "#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]"
+            );
             let _ = writeln!(r, "#[allow(non_snake_case)]");
             let _ = writeln!(r, "pub struct {sname} {{");
             for v in &vars {
                 let ty = match v.var_type {
                     VarType::Real => "f64",
+                    VarType::Integer => "i32",
                     VarType::Boolean => "bool",
                 };
                 let unit = v
@@ -577,6 +600,8 @@ impl VariableTable {
                 let val = match (v.var_type, v.start_real, v.start_bool) {
                     (VarType::Real, Some(s), _) => format!("{s:?}"),
                     (VarType::Real, None, _) => "0.0".to_owned(),
+                    (VarType::Integer, Some(s), _) => format!("{}", s as i64),
+                    (VarType::Integer, None, _) => "0".to_owned(),
                     (VarType::Boolean, _, Some(b)) => format!("{b}"),
                     (VarType::Boolean, _, None) => "false".to_owned(),
                 };
@@ -586,9 +611,14 @@ impl VariableTable {
             let _ = writeln!(r, "    }}");
             let _ = writeln!(r, "}}");
             let _ = writeln!(r, "impl {sname} {{");
-            for (ty, tname) in [(VarType::Real, "f64"), (VarType::Boolean, "bool")] {
+            for (ty, tname) in [
+                (VarType::Real, "f64"),
+                (VarType::Integer, "i32"),
+                (VarType::Boolean, "bool"),
+            ] {
                 let fname = match ty {
                     VarType::Real => "real",
+                    VarType::Integer => "integer",
                     VarType::Boolean => "boolean",
                 };
                 let _ = writeln!(r, "    #[allow(clippy::match_single_binding)]");
@@ -636,6 +666,7 @@ impl VariableTable {
             );
             for v in self.variables.iter().filter(|v| v.causality == c) {
                 let start = match (v.start_real, v.start_bool) {
+                    (Some(s), _) if v.var_type == VarType::Integer => format!("{}", s as i64),
                     (Some(s), _) => format!("{s:?}"),
                     (_, Some(b)) => b.to_string(),
                     _ => "(calculated)".to_owned(),
