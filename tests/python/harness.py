@@ -68,9 +68,24 @@ class Log:
         self.messages.clear()
 
 
-def callbacks(log):
+_logs = {}  # instance name -> Log
+
+
+def _route(env, instance, status, category, message):
+    # fmpy's variadic-logger proxy is one per process, so every instance's
+    # messages arrive here; the instance name says whose they are.
+    log = _logs.get((instance or b"").decode())
+    if log is not None:
+        log(env, instance, status, category, message)
+
+
+_route_c = fmi2CallbackLoggerTYPE(_route)
+
+
+def callbacks(log, name):
+    _logs[name] = log
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(log)
+    cb.logger = _route_c
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: _libc.calloc(n, s))
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: _libc.free(p))
     # fmpy's C proxy formats the variadic message before calling Python.
@@ -78,6 +93,14 @@ def callbacks(log):
 
     addLoggerProxy(ctypes.byref(cb))
     return cb
+
+
+_count = [0]
+
+
+def unique(name):
+    _count[0] += 1
+    return f"{name}#{_count[0]}"
 
 
 class Instance:
@@ -92,7 +115,8 @@ class Instance:
         self.md, self.unzipdir = Instance._unzipped[fmu]
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log = Log()
-        self._cb = callbacks(self.log)
+        name = unique(name)
+        self._cb = callbacks(self.log, name)
         self.fmu = FMU2Slave(
             guid=self.md.guid,
             unzipDirectory=self.unzipdir,

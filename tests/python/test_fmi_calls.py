@@ -35,7 +35,7 @@ def status_of(call):
 def test_wrong_guid_gives_null_and_a_reason():
     inst = harness.Instance()
     log = harness.Log()
-    cb = harness.callbacks(log)
+    cb = harness.callbacks(log, "wrong")
     other = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=inst.unzipdir,
                       modelIdentifier="DigitalHydrostaticTransmission", instanceName="wrong")
     with pytest.raises(Exception, match="Failed to instantiate"):
