@@ -445,6 +445,11 @@ impl Simulation {
         self.integrator
             .validate()
             .map_err(|e| format!("integrator: {e}"))?;
+        for &(k, t) in &self.events.first {
+            if !(t.is_finite() && (k < NE || k == usize::MAX)) {
+                return Err("the event record is corrupt".into());
+            }
+        }
         Ok(())
     }
 

@@ -35,16 +35,21 @@ fn fnv1a_64(data: &[u8]) -> u64 {
 pub fn serialize(s: &Snapshot) -> Result<Vec<u8>, String> {
     let payload =
         postcard::to_allocvec(s).map_err(|e| format!("cannot encode the FMU state: {e}"))?;
+    Ok(seal(&payload))
+}
+
+/// Wraps an encoded payload in the header and checksum.
+pub fn seal(payload: &[u8]) -> Vec<u8> {
     let mut out = Vec::with_capacity(payload.len() + GUID.len() + 40);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(GUID.len() as u32).to_le_bytes());
     out.extend_from_slice(GUID.as_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&payload);
+    out.extend_from_slice(payload);
     let sum = fnv1a_64(&out);
     out.extend_from_slice(&sum.to_le_bytes());
-    Ok(out)
+    out
 }
 
 struct Reader<'a> {
@@ -140,4 +145,75 @@ pub fn check(s: &Snapshot) -> Result<(), String> {
         return Err("last successful time is inconsistent".into());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::variables::vr;
+
+    fn running() -> Snapshot {
+        let mut sim = Simulation::new();
+        sim.set_real(vr::PUMP_SPEED, 151.42476590302803).unwrap();
+        sim.initialize().unwrap();
+        for k in 0..50 {
+            sim.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+        }
+        Snapshot {
+            sim,
+            state: State::StepComplete,
+            last_successful_time: 0.05,
+        }
+    }
+
+    #[test]
+    fn a_state_round_trips_exactly() {
+        let s = running();
+        let back = deserialize(&serialize(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+        // And continues identically.
+        let (mut a, mut b) = (s.sim, back.sim);
+        for k in 50..400 {
+            a.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+            b.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+        }
+        assert_eq!(a, b);
+    }
+
+    fn refused(s: &Snapshot, why: &str) {
+        let e = deserialize(&serialize(s).unwrap()).unwrap_err();
+        assert!(e.contains(why), "{e}");
+    }
+
+    #[test]
+    fn decoded_fields_are_checked_one_by_one() {
+        let good = running();
+        let mut s = good.clone();
+        s.sim.model.params.bulk_modulus = -1.0;
+        refused(&s, "bulk_modulus");
+        let mut s = good.clone();
+        s.sim.model.inputs.valve_opening = f64::NAN;
+        refused(&s, "valve_opening");
+        let mut s = good.clone();
+        s.sim.x[1] = f64::INFINITY;
+        refused(&s, "state is not finite");
+        let mut s = good.clone();
+        s.sim.model.modes.stuck = true;
+        refused(&s, "stiction");
+        let mut s = good.clone();
+        s.sim.tolerance = 0.5;
+        refused(&s, "tolerance");
+        let mut s = good.clone();
+        s.sim.integrator.h = -1.0;
+        refused(&s, "integrator");
+        let mut s = good.clone();
+        s.state = State::Instantiated;
+        refused(&s, "disagrees");
+        let mut s = good.clone();
+        s.last_successful_time = 7.0;
+        refused(&s, "last successful time");
+        let mut s = good;
+        s.sim.model.valves.y_ref[2] = 1.5;
+        refused(&s, "valve position");
+    }
 }

@@ -2,7 +2,8 @@
 //!
 //!   fmu    build the release library and package fmu/DigitalHydrostaticTransmission.fmu
 //!   demo   build the FMU, simulate the paper's start-up through fmpy, write a CSV, a PNG and a summary
-//!   test   everything CI checks, with its own set-up (Debian packages, Python venv)
+//!   test   everything CI checks, with its own set-up (Debian packages, Python venv, cargo-fuzz)
+//!   fuzz   run the fuzz targets longer by hand: cargo xtask fuzz [SECONDS each, default 600]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -111,6 +112,28 @@ fn venv() -> Result<PathBuf, String> {
     Ok(python)
 }
 
+fn apt_install(package: &str) -> Result<(), String> {
+    let is_root = Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| o.stdout == b"0\n")
+        .unwrap_or(false);
+    let apt = |args: &[&str]| {
+        let mut c = if is_root {
+            Command::new("apt-get")
+        } else {
+            let mut c = Command::new("sudo");
+            c.arg("apt-get");
+            c
+        };
+        c.args(args).env("DEBIAN_FRONTEND", "noninteractive");
+        run(&mut c)
+    };
+    apt(&["update", "-qq"])
+        .and_then(|_| apt(&["install", "-y", "-qq", package]))
+        .map_err(|e| format!("{e}\n  (could not install Debian's {package}: install it by hand)"))
+}
+
 /// bindgen in the `fmi` crate needs libclang; install Debian's when missing.
 fn ensure_libclang() -> Result<(), String> {
     let have = Command::new("sh")
@@ -121,27 +144,96 @@ fn ensure_libclang() -> Result<(), String> {
     if have || std::env::var_os("LIBCLANG_PATH").is_some() {
         return Ok(());
     }
-    let is_root = Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| o.stdout == b"0\n")
-        .unwrap_or(false);
-    let sudo: &[&str] = if is_root { &[] } else { &["sudo"] };
-    let apt = |args: &[&str]| {
-        let mut all: Vec<&str> = sudo.to_vec();
-        all.push("apt-get");
-        all.extend_from_slice(args);
-        let mut c = Command::new(all[0]);
-        c.args(&all[1..]).env("DEBIAN_FRONTEND", "noninteractive");
-        run(&mut c)
-    };
-    apt(&["update", "-qq"])
-        .and_then(|_| apt(&["install", "-y", "-qq", "libclang-dev"]))
-        .map_err(|e| {
-            format!(
-                "{e}\n  (the `fmi` crate's bindgen needs libclang: apt-get install libclang-dev)"
-            )
-        })
+    apt_install("libclang-dev")
+}
+
+fn have(program: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {program} >/dev/null 2>&1")])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// valgrind memcheck over instantiate/step/state/serialize/free cycles.
+fn leak_check() -> Result<(), String> {
+    if !have("valgrind") {
+        apt_install("valgrind")?;
+    }
+    run(cargo().args(["build", "--release", "--quiet", "--example", "cycles"]))?;
+    let exe = target_dir().join("release/examples/cycles");
+    run(Command::new("valgrind")
+        .args([
+            "--quiet",
+            "--leak-check=full",
+            "--show-leak-kinds=definite,indirect",
+            "--errors-for-leak-kinds=definite,indirect",
+            "--error-exitcode=1",
+        ])
+        .arg(exe)
+        .arg("20"))
+    .map_err(|e| format!("{e}\n  (valgrind found leaks or memory errors)"))
+}
+
+const CARGO_FUZZ_VERSION: &str = "0.13.2";
+
+/// Runs both fuzz targets for `seconds` each; returns (target, runs) pairs.
+fn fuzz(seconds: u64) -> Result<Vec<(String, String)>, String> {
+    if !have("cargo-fuzz") {
+        run(cargo().args([
+            "install",
+            "--quiet",
+            "--locked",
+            "cargo-fuzz",
+            "--version",
+            CARGO_FUZZ_VERSION,
+        ]))?;
+    }
+    let corpus = root().join("fuzz/corpus/deserialize_state");
+    run(cargo()
+        .args(["run", "--quiet", "--example", "state_seed", "--"])
+        .arg(&corpus))?;
+    let mut report = Vec::new();
+    for target in ["deserialize_state", "fmi_calls"] {
+        let mut c = cargo();
+        // cargo fuzz needs nightly flags (sanitizers); the stable toolchain
+        // accepts them with RUSTC_BOOTSTRAP, as this workplace has no nightly.
+        c.current_dir(root().join("fuzz"))
+            .env("RUSTC_BOOTSTRAP", "1")
+            .args([
+                "fuzz",
+                "run",
+                target,
+                "--",
+                &format!("-max_total_time={seconds}"),
+                "-print_final_stats=1",
+            ])
+            .stderr(std::process::Stdio::piped());
+        eprintln!("+ {}", describe(&c));
+        let out = c.output().map_err(|e| e.to_string())?;
+        let log = String::from_utf8_lossy(&out.stderr);
+        let runs = log
+            .lines()
+            .find_map(|l| l.strip_prefix("Done ").map(|r| r.to_owned()))
+            .unwrap_or_else(|| "?".into());
+        if !out.status.success() {
+            let tail: Vec<&str> = log.lines().rev().take(40).collect();
+            let tail: Vec<&str> = tail.into_iter().rev().collect();
+            return Err(format!(
+                "fuzz target {target} found a crash:\n{}",
+                tail.join("\n")
+            ));
+        }
+        eprintln!("fuzz {target}: {runs}, no crash");
+        report.push((target.to_owned(), runs));
+    }
+    Ok(report)
+}
+
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target"))
 }
 
 fn task_fmu() -> Result<PathBuf, String> {
@@ -215,6 +307,9 @@ fn task_test() -> Result<(), String> {
             .env("DHT_TRACES", &traces),
         &mut totals,
     )?;
+    leak_check()?;
+    eprintln!("valgrind memcheck: no leaks, no memory errors");
+    fuzz(20)?;
     // One closing line that sums up every runner above.
     println!("{} passed, {} failed", totals.0, totals.1);
     Ok(())
@@ -226,7 +321,15 @@ fn main() -> ExitCode {
         Some("fmu") => task_fmu().map(|_| ()),
         Some("demo") => task_demo(&args[1..]),
         Some("test") => task_test(),
-        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test>".into()),
+        Some("fuzz") => {
+            let secs = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(600);
+            fuzz(secs).map(|r| {
+                for (t, runs) in r {
+                    println!("{t}: {runs}, no crash");
+                }
+            })
+        }
+        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS]>".into()),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,136 @@
+//! Many instances in many threads, through the C functions, give exactly
+//! the results of one instance alone: there is no shared mutable state.
+
+use dht::fmi2::types::*;
+use dht::variables::{vr, GUID};
+
+extern "C" {
+    fn fmi2Instantiate(
+        n: fmi2String,
+        t: fmi2Type,
+        g: fmi2String,
+        r: fmi2String,
+        f: *const fmi2CallbackFunctions,
+        v: fmi2Boolean,
+        l: fmi2Boolean,
+    ) -> fmi2Component;
+    fn fmi2SetupExperiment(
+        c: fmi2Component,
+        td: fmi2Boolean,
+        t: f64,
+        s: f64,
+        sd: fmi2Boolean,
+        st: f64,
+    ) -> fmi2Status;
+    fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2DoStep(c: fmi2Component, t: f64, h: f64, n: fmi2Boolean) -> fmi2Status;
+    fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status;
+    fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
+    fn fmi2SetBoolean(
+        c: fmi2Component,
+        vr: *const u32,
+        n: usize,
+        v: *const fmi2Boolean,
+    ) -> fmi2Status;
+    fn fmi2FreeInstance(c: fmi2Component);
+}
+
+struct Handle(fmi2Component);
+unsafe impl Send for Handle {}
+
+fn new_instance(load: f64) -> Handle {
+    let callbacks = fmi2CallbackFunctions {
+        logger: None,
+        allocateMemory: None,
+        freeMemory: None,
+        stepFinished: None,
+        componentEnvironment: std::ptr::null_mut(),
+    };
+    let guid = std::ffi::CString::new(GUID).unwrap();
+    unsafe {
+        let c = fmi2Instantiate(
+            c"m".as_ptr(),
+            fmi2CoSimulation,
+            guid.as_ptr(),
+            c"".as_ptr(),
+            &callbacks,
+            0,
+            0,
+        );
+        assert!(!c.is_null());
+        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), fmi2OK);
+        assert_eq!(fmi2EnterInitializationMode(c), fmi2OK);
+        assert_eq!(fmi2SetReal(c, &vr::LOAD_TORQUE, 1, &load), fmi2OK);
+        assert_eq!(fmi2ExitInitializationMode(c), fmi2OK);
+        Handle(c)
+    }
+}
+
+/// 400 steps with a pump switched off half way; returns every output at every step.
+fn run(h: &Handle, k0: usize, k1: usize) -> Vec<f64> {
+    let outs: Vec<u32> = (vr::PUMP_PRESSURE..=vr::E_MAKEUP).collect();
+    let mut all = Vec::new();
+    let mut v = vec![0.0; outs.len()];
+    for k in k0..k1 {
+        unsafe {
+            if k == 200 {
+                fmi2SetBoolean(h.0, &vr::PUMP3_ON, 1, &fmi2False);
+            }
+            assert_eq!(fmi2DoStep(h.0, k as f64 * 1e-3, 1e-3, 1), fmi2OK);
+            assert_eq!(
+                fmi2GetReal(h.0, outs.as_ptr(), outs.len(), v.as_mut_ptr()),
+                fmi2OK
+            );
+        }
+        all.extend_from_slice(&v);
+    }
+    all
+}
+
+#[test]
+fn threads_of_interleaved_instances_match_solo_runs() {
+    let loads: Vec<f64> = (0..32).map(|i| 10.0 + 2.5 * i as f64).collect();
+    let solo: Vec<Vec<f64>> = loads
+        .iter()
+        .map(|&l| {
+            let h = new_instance(l);
+            let r = run(&h, 0, 400);
+            unsafe { fmi2FreeInstance(h.0) };
+            r
+        })
+        .collect();
+    // 8 threads, 4 instances each, stepped in turns in chunks.
+    let results: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = loads
+            .chunks(4)
+            .enumerate()
+            .map(|(t, chunk)| {
+                s.spawn(move || {
+                    let insts: Vec<Handle> = chunk.iter().map(|&l| new_instance(l)).collect();
+                    let mut outs: Vec<Vec<f64>> = vec![Vec::new(); insts.len()];
+                    for k in (0..400).step_by(50) {
+                        for (i, h) in insts.iter().enumerate() {
+                            outs[i].extend(run(h, k, k + 50));
+                        }
+                    }
+                    for h in insts {
+                        unsafe { fmi2FreeInstance(h.0) };
+                    }
+                    outs.into_iter()
+                        .enumerate()
+                        .map(move |(i, o)| (4 * t + i, o))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
+    });
+    assert_eq!(results.len(), loads.len());
+    for (i, r) in results {
+        assert!(r == solo[i], "instance {i} differs from its solo run");
+    }
+}
