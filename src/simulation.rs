@@ -3,7 +3,7 @@
 //! instance state is this one plain struct, so saving or restoring an FMU
 //! state is a copy.
 
-use crate::model::{self, Model, ENERGY_SCALE, NE, NQ, NX, STATE_SCALE};
+use crate::model::{self, Model, Modes, ENERGY_SCALE, NE, NQ, NX, STATE_SCALE};
 use crate::solver::{Integrator, SolverError, Vector};
 use crate::variables::{
     variable, Causality, Inputs, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
@@ -66,10 +66,13 @@ pub struct Simulation {
     pub start_time: f64,
     pub stop_time: Option<f64>,
     pub tolerance: f64,
+    /// The communication time, and the state and modes there (sampled
+    /// from the integrator, which may have run ahead).
     pub time: f64,
     pub x: Vector<NX>,
     pub q: Vector<NQ>,
-    pub integrator: Integrator<NX, NQ>,
+    pub modes: Modes,
+    pub integrator: Integrator<NX, NQ, Modes>,
     pub initialized: bool,
     pub events: EventRecord,
 }
@@ -92,7 +95,8 @@ impl Simulation {
             time: 0.0,
             x: Vector::<NX>::zeros(),
             q: Vector::<NQ>::zeros(),
-            integrator: Self::integrator_for(tol),
+            modes: Modes::default(),
+            integrator: Self::integrator_for(tol, 0.0),
             initialized: false,
             events: EventRecord::default(),
         };
@@ -100,11 +104,15 @@ impl Simulation {
         s
     }
 
-    fn integrator_for(tol: f64) -> Integrator<NX, NQ> {
+    fn integrator_for(tol: f64, t: f64) -> Integrator<NX, NQ, Modes> {
         Integrator::new(
             tol,
             Vector::<NX>::from(STATE_SCALE) * tol,
             Vector::<NQ>::repeat(ENERGY_SCALE * tol),
+            t,
+            Vector::<NX>::zeros(),
+            Vector::<NQ>::zeros(),
+            Modes::default(),
         )
     }
 
@@ -144,7 +152,7 @@ impl Simulation {
         self.start_time = start;
         self.stop_time = stop;
         self.time = start;
-        self.integrator = Self::integrator_for(tol);
+        self.integrator = Self::integrator_for(tol, start);
         self.prepare_initial_state();
         Ok(taken)
     }
@@ -156,17 +164,21 @@ impl Simulation {
         self.time = self.start_time;
         self.x = self.model.initialize(self.start_time);
         self.q = Vector::<NQ>::zeros();
+        self.modes = self.model.modes;
     }
 
     /// Leave initialisation: the state at the start time is fixed from here.
     pub fn initialize(&mut self) -> Result<(), String> {
         self.prepare_initial_state();
-        self.integrator = Self::integrator_for(self.tolerance);
+        self.integrator = Self::integrator_for(self.tolerance, self.time);
         self.integrator.max_steps = self.model.params.max_internal_steps.max(1) as u64;
+        self.integrator.reset(self.time, self.x, self.q, self.modes);
         // Make the modes consistent with the initial state before the first step.
         self.integrator
-            .settle(&mut self.model, self.time, &mut self.x)
+            .settle(&mut self.model)
             .map_err(|e| e.to_string())?;
+        self.x = self.integrator.x;
+        self.modes = self.model.modes;
         if !self.x.iter().all(|v| v.is_finite()) {
             return Err("the initial state is not finite".into());
         }
@@ -174,20 +186,42 @@ impl Simulation {
         Ok(())
     }
 
+    /// New inputs take effect at the communication time: the integrator
+    /// restarts there from the sampled state, dropping what it computed
+    /// ahead under the old inputs.
     fn sync_inputs(&mut self) {
-        if self.pending != self.model.inputs {
-            if self.initialized {
-                self.model.set_inputs(self.time, &self.pending);
-                self.integrator.restart();
-            } else {
-                self.prepare_initial_state();
-            }
+        if self.pending == self.model.inputs {
+            return;
         }
+        if !self.initialized {
+            self.prepare_initial_state();
+            return;
+        }
+        self.restart_here();
+        self.model.set_inputs(self.time, &self.pending);
+        // A changed input can contradict a mode (a load step that frees a
+        // stuck shaft): settle now, so outputs read before the next step
+        // see it. A failure here surfaces again at the next doStep.
+        if self.integrator.settle(&mut self.model).is_ok() {
+            self.x = self.integrator.x;
+            self.modes = self.model.modes;
+        }
+    }
+
+    /// Put the integrator and the model's modes back at the communication time.
+    fn restart_here(&mut self) {
+        self.model.modes = self.modes;
+        self.integrator.reset(self.time, self.x, self.q, self.modes);
     }
 
     pub fn outputs(&mut self) -> Outputs {
         self.sync_inputs();
-        self.model.outputs(self.time, &self.x, &self.q)
+        // The model's own modes are those where the integrator has reached.
+        let ahead = self.model.modes;
+        self.model.modes = self.modes;
+        let out = self.model.outputs(self.time, &self.x, &self.q);
+        self.model.modes = ahead;
+        out
     }
 
     pub fn get_real(&mut self, vr: u32) -> Option<f64> {
@@ -515,49 +549,36 @@ impl Simulation {
             reason,
             time_reached,
         };
-        let saved = (
-            self.model.clone(),
-            self.x,
-            self.q,
-            self.integrator,
-            self.time,
-        );
         self.sync_inputs();
         self.events = EventRecord::default();
-        let mut time = self.time;
-        let (mut x, mut q) = (self.x, self.q);
         let events = &mut self.events;
-        let r = self.integrator.advance(
-            &mut self.model,
-            &mut time,
-            &mut x,
-            &mut q,
-            t_end,
-            |k, te| events.push(k, te),
-        );
-        match r {
-            Ok(()) if x.iter().chain(q.iter()).all(|v| v.is_finite()) => {
-                self.time = t_end;
-                self.x = x;
-                self.q = q;
-                Ok(())
-            }
+        let r = self
+            .integrator
+            .advance_to(&mut self.model, t_end, |k, te| events.push(k, te));
+        let failure = match r {
             Ok(()) => {
-                (self.model, self.x, self.q, self.integrator, self.time) = saved;
-                Err(fail(SolverError::NotFinite { t: time }.to_string(), time))
+                let s = self.integrator.sample(t_end);
+                if s.x.iter().chain(s.q.iter()).all(|v| v.is_finite()) {
+                    self.time = t_end;
+                    self.x = s.x;
+                    self.q = s.q;
+                    self.modes = s.mode.unwrap_or(self.model.modes);
+                    return Ok(());
+                }
+                fail(SolverError::NotFinite { t: t_end }.to_string(), t_end)
             }
-            Err(e) => {
-                (self.model, self.x, self.q, self.integrator, self.time) = saved;
-                let reason = match e {
-                    SolverError::TooManySteps { .. } => format!(
-                        "the step needs more than max_internal_steps = {} internal steps",
-                        self.model.params.max_internal_steps
-                    ),
-                    e => e.to_string(),
-                };
-                Err(fail(reason, e.time()))
-            }
-        }
+            Err(SolverError::TooManySteps { t }) => fail(
+                format!(
+                    "the step needs more than max_internal_steps = {} internal steps",
+                    self.model.params.max_internal_steps
+                ),
+                t,
+            ),
+            Err(e) => fail(e.to_string(), e.time()),
+        };
+        // Keep the state at the communication point; start over from it.
+        self.restart_here();
+        Err(failure)
     }
 }
 

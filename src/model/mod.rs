@@ -42,7 +42,7 @@ pub const EVENT_NAMES: [&str; NE] = [
 /// Scales that make the states and indicators of order one; the
 /// integrator's absolute tolerances are the relative one times these.
 pub const STATE_SCALE: [f64; NX] = [1e6, 1e6, 10.0, 1e-4];
-pub const ENERGY_SCALE: f64 = 1e3;
+pub const ENERGY_SCALE: f64 = 0.1;
 const PRESSURE_SCALE: f64 = 1e6;
 const SPEED_SCALE: f64 = 10.0;
 const TORQUE_SCALE: f64 = 10.0;
@@ -292,6 +292,12 @@ impl Model {
 }
 
 impl HybridSystem<NX, NQ, NE> for Model {
+    type Mode = Modes;
+
+    fn mode(&self) -> Modes {
+        self.modes
+    }
+
     fn rhs(&self, t: f64, x: &Vector<NX>) -> (Vector<NX>, Vector<NQ>) {
         let p = &self.params;
         let f = self.flows(t, x);

@@ -226,23 +226,24 @@ fn valve_lag_is_continuous_across_command_changes() {
 #[test]
 fn energy_balance_holds_over_steps() {
     let mut m = paper_model();
-    let mut x = m.initialize(0.0);
+    let x = m.initialize(0.0);
     let e_stored0 = m.stored_energy(&x);
-    let mut q = Vector::<NQ>::zeros();
     let tol = 1e-8;
     let mut integ = Integrator::new(
         tol,
         Vector::<NX>::from(STATE_SCALE) * tol,
         Vector::<NQ>::repeat(ENERGY_SCALE * tol),
+        0.0,
+        x,
+        Vector::<NQ>::zeros(),
+        m.modes,
     );
-    let mut t = 0.0;
     let mut events = 0;
     for k in 1..=500 {
         integ
-            .advance(&mut m, &mut t, &mut x, &mut q, k as f64 * 1e-3, |_, _| {
-                events += 1
-            })
+            .advance_to(&mut m, k as f64 * 1e-3, |_, _| events += 1)
             .unwrap();
+        let (x, q) = (integ.x, integ.q);
         let lhs = q[E_PUMP] + q[E_MAKEUP];
         let rhs = q[E_LOAD]
             + q[E_RELIEF]
@@ -253,7 +254,8 @@ fn energy_balance_holds_over_steps() {
             - e_stored0;
         assert!(
             (lhs - rhs).abs() < 1e-6 * q[E_PUMP].abs().max(1.0),
-            "t = {t}: {lhs} vs {rhs}"
+            "t = {}: {lhs} vs {rhs}",
+            integ.t
         );
     }
     assert!(

@@ -46,6 +46,9 @@ impl Watch {
 }
 
 pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
+    /// The discrete state (which side of each switching the system is on).
+    type Mode: Copy;
+    fn mode(&self) -> Self::Mode;
     /// Derivatives of the states and of the quadratures, in the current mode.
     fn rhs(&self, t: f64, x: &Vector<N>) -> (Vector<N>, Vector<Q>);
     /// The exact Jacobian of `rhs` in the current mode.
@@ -112,20 +115,52 @@ impl std::fmt::Display for SolverError {
 }
 
 /// The whole integrator state: plain data, so an FMU state is a copy of it.
+///
+/// The integrator runs ahead of the communication points: it steps freely
+/// (never shortening a step to land on a communication point) and answers
+/// for any time inside its last step from the continuous output. `t`, `x`,
+/// `q` are where it has reached; `[t_a, t]` is the last step.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Integrator<const N: usize, const Q: usize> {
+pub struct Integrator<const N: usize, const Q: usize, Mo> {
     pub rtol: f64,
     pub atol_x: Vector<N>,
     pub atol_q: Vector<Q>,
     /// Step size for the next step; 0 lets the integrator choose one.
     pub h: f64,
     pub h_min: f64,
+    /// Most steps one `advance_to` may take.
     pub max_steps: u64,
     err_old: f64,
     h_old: f64,
     first: bool,
     rejected_last: bool,
     pub stats: Stats,
+    pub t: f64,
+    pub x: Vector<N>,
+    pub q: Vector<Q>,
+    pub t_a: f64,
+    x_a: Vector<N>,
+    q_a: Vector<Q>,
+    /// The step's end as the method computed it, before any switching there.
+    x_b: Vector<N>,
+    q_b: Vector<Q>,
+    dense: Dense<N, Q>,
+    /// The mode in force inside the last step.
+    mode_a: Mo,
+    /// The derivatives at (t, x), kept from the error check for the next step.
+    fx: Vector<N>,
+    fq: Vector<Q>,
+    f_valid: bool,
+}
+
+/// The state at a time inside the integrator's last step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample<const N: usize, const Q: usize, Mo> {
+    pub x: Vector<N>,
+    pub q: Vector<Q>,
+    /// The mode in force there; `None` at the integrator's own time, where
+    /// the system's current mode holds.
+    pub mode: Option<Mo>,
 }
 
 /// Indicator values below this (they are of order one) count as zero when
@@ -134,8 +169,18 @@ pub struct Integrator<const N: usize, const Q: usize> {
 const DEADBAND: f64 = 1e-9;
 const MAX_SWITCHES_AT_ONE_TIME: u32 = 16;
 
-impl<const N: usize, const Q: usize> Integrator<N, Q> {
-    pub fn new(rtol: f64, atol_x: Vector<N>, atol_q: Vector<Q>) -> Self {
+impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
+    pub fn new(
+        rtol: f64,
+        atol_x: Vector<N>,
+        atol_q: Vector<Q>,
+        t: f64,
+        x: Vector<N>,
+        q: Vector<Q>,
+        mode: Mo,
+    ) -> Self {
+        let zero_n = Vector::<N>::zeros();
+        let zero_q = Vector::<Q>::zeros();
         Integrator {
             rtol,
             atol_x,
@@ -148,6 +193,63 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
             first: true,
             rejected_last: false,
             stats: Stats::default(),
+            t,
+            x,
+            q,
+            t_a: t,
+            x_a: x,
+            q_a: q,
+            x_b: x,
+            q_b: q,
+            dense: Dense {
+                ax: zero_n,
+                bx: zero_n,
+                aq: zero_q,
+                bq: zero_q,
+            },
+            mode_a: mode,
+            fx: zero_n,
+            fq: zero_q,
+            f_valid: false,
+        }
+    }
+
+    /// Start again from (t, x, q) in `mode`, keeping the step size but
+    /// forgetting the error history and the last step: where the
+    /// right-hand side jumps (an input change).
+    pub fn reset(&mut self, t: f64, x: Vector<N>, q: Vector<Q>, mode: Mo) {
+        let keep = (
+            self.rtol,
+            self.atol_x,
+            self.atol_q,
+            self.h,
+            self.h_min,
+            self.max_steps,
+            self.stats,
+        );
+        *self = Self::new(keep.0, keep.1, keep.2, t, x, q, mode);
+        (self.h, self.h_min, self.max_steps, self.stats) = (keep.3, keep.4, keep.5, keep.6);
+    }
+
+    /// The state at `t`, which must lie in the last step `[t_a, self.t]`.
+    pub fn sample(&self, t: f64) -> Sample<N, Q, Mo> {
+        if t >= self.t {
+            return Sample {
+                x: self.x,
+                q: self.q,
+                mode: None,
+            };
+        }
+        let span = self.t - self.t_a;
+        let s = if span > 0.0 {
+            ((t - self.t_a) / span).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        Sample {
+            x: self.dense.x_at(&self.x_a, &self.x_b, s),
+            q: self.dense.q_at(&self.q_a, &self.q_b, s),
+            mode: Some(self.mode_a),
         }
     }
 
@@ -171,11 +273,20 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
         if self.max_steps == 0 {
             return Err("step budget".into());
         }
+        let d = &self.dense;
+        let finite = [&self.x, &self.x_a, &self.x_b, &d.ax, &d.bx, &self.fx]
+            .iter()
+            .all(|v| v.iter().all(|c| c.is_finite()))
+            && [&self.q, &self.q_a, &self.q_b, &d.aq, &d.bq, &self.fq]
+                .iter()
+                .all(|v| v.iter().all(|c| c.is_finite()));
+        if !finite || !self.t.is_finite() || !self.t_a.is_finite() || self.t_a > self.t {
+            return Err("last step".into());
+        }
         Ok(())
     }
 
-    /// Forget the error history: the next step starts afresh. Called where
-    /// the right-hand side jumps (an input change, a mode switch).
+    /// Forget the error history: the next step starts afresh.
     pub fn restart(&mut self) {
         self.first = true;
         self.rejected_last = false;
@@ -202,16 +313,16 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
         (s / (N + Q) as f64).sqrt()
     }
 
-    fn initial_step<S, const M: usize>(&self, sys: &S, t: f64, x: &Vector<N>, span: f64) -> f64
+    fn initial_step<S, const M: usize>(&self, sys: &S, span: f64) -> f64
     where
-        S: HybridSystem<N, Q, M>,
+        S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        let (f, _) = sys.rhs(t, x);
+        let (f, _) = sys.rhs(self.t, &self.x);
         let mut d0 = 0.0;
         let mut d1 = 0.0;
         for i in 0..N {
-            let sk = self.atol_x[i] + self.rtol * x[i].abs();
-            d0 += (x[i] / sk).powi(2);
+            let sk = self.atol_x[i] + self.rtol * self.x[i].abs();
+            d0 += (self.x[i] / sk).powi(2);
             d1 += (f[i] / sk).powi(2);
         }
         let (d0, d1) = ((d0 / N as f64).sqrt(), (d1 / N as f64).sqrt());
@@ -223,18 +334,13 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
         h.min(span).max(self.h_min * 10.0)
     }
 
-    /// Switch every mode the state already contradicts at time `t`, until
-    /// the modes are consistent with the state.
-    pub fn settle<S, const M: usize>(
-        &mut self,
-        sys: &mut S,
-        t: f64,
-        x: &mut Vector<N>,
-    ) -> Result<bool, SolverError>
+    /// Switch every mode the state contradicts at the integrator's time,
+    /// until the modes agree with the state. Returns whether any switched.
+    pub fn settle<S, const M: usize>(&mut self, sys: &mut S) -> Result<bool, SolverError>
     where
-        S: HybridSystem<N, Q, M>,
+        S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        self.settle_others(sys, t, x, None)
+        self.settle_others(sys, None)
     }
 
     /// As `settle`, leaving alone the indicator `just` that was switched at
@@ -243,16 +349,14 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
     fn settle_others<S, const M: usize>(
         &mut self,
         sys: &mut S,
-        t: f64,
-        x: &mut Vector<N>,
         just: Option<usize>,
     ) -> Result<bool, SolverError>
     where
-        S: HybridSystem<N, Q, M>,
+        S: HybridSystem<N, Q, M, Mode = Mo>,
     {
         let mut switched = false;
         for _ in 0..MAX_SWITCHES_AT_ONE_TIME {
-            let g = sys.indicators(t, x);
+            let g = sys.indicators(self.t, &self.x);
             let w = sys.watch();
             let Some(k) = (0..M).find(|&k| Some(k) != just && w[k].sign() * g[k] > DEADBAND) else {
                 if switched {
@@ -260,61 +364,73 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
                 }
                 return Ok(switched);
             };
-            sys.switch(k, t, x);
+            sys.switch(k, self.t, &mut self.x);
+            self.f_valid = false;
             self.stats.events += 1;
             switched = true;
         }
-        let g = sys.indicators(t, x);
+        let g = sys.indicators(self.t, &self.x);
         let w = sys.watch();
         let k = (0..M).find(|&k| w[k].sign() * g[k] > DEADBAND).unwrap_or(0);
-        Err(SolverError::Chattering { t, indicator: k })
+        Err(SolverError::Chattering {
+            t: self.t,
+            indicator: k,
+        })
     }
 
-    /// Integrate from `*t` to exactly `t_end`, switching modes at located
-    /// events. `on_event(k, t)` is told of each switching. On error, `t`,
-    /// `x` and `q` hold the last consistent point reached.
-    #[allow(clippy::too_many_arguments)]
-    pub fn advance<S, const M: usize>(
+    /// Step until the integrator has reached `t_end` (it may pass it),
+    /// switching modes at located events; `on_event(k, t)` is told of each
+    /// switching (`k == usize::MAX` for a re-check that switched). On error
+    /// the integrator holds the last consistent point it reached.
+    pub fn advance_to<S, const M: usize>(
         &mut self,
         sys: &mut S,
-        t: &mut f64,
-        x: &mut Vector<N>,
-        q: &mut Vector<Q>,
         t_end: f64,
         mut on_event: impl FnMut(usize, f64),
     ) -> Result<(), SolverError>
     where
-        S: HybridSystem<N, Q, M>,
+        S: HybridSystem<N, Q, M, Mode = Mo>,
     {
         let mut steps = 0u64;
         let mut switches_here = 0u32;
-        if self.settle(sys, *t, x)? {
-            on_event(usize::MAX, *t);
-        }
-        while *t < t_end {
+        while self.t < t_end {
             steps += 1;
             if steps > self.max_steps {
-                return Err(SolverError::TooManySteps { t: *t });
+                return Err(SolverError::TooManySteps { t: self.t });
             }
-            let span = t_end - *t;
             if self.h <= 0.0 || !self.h.is_finite() {
-                self.h = self.initial_step(sys, *t, x, span);
+                self.h = self.initial_step(sys, t_end - self.t);
             }
-            // Land exactly on t_end, without leaving a sliver of a step.
-            let landing = self.h >= span * (1.0 - 1e-12) || *t + self.h == *t + span;
-            let h_free = self.h;
-            let mut h = if landing { span } else { self.h.min(span) };
-
-            let (f0x, f0q) = sys.rhs(*t, x);
-            let jac = sys.jacobian(*t, x);
-            self.stats.rhs_evals += 1;
+            let (t0, x0, q0) = (self.t, self.x, self.q);
+            let mut h = self.h;
+            let (f0x, f0q) = if self.f_valid {
+                (self.fx, self.fq)
+            } else {
+                self.stats.rhs_evals += 1;
+                sys.rhs(t0, &x0)
+            };
+            let jac = sys.jacobian(t0, &x0);
             self.stats.jacobian_evals += 1;
 
             // Error-controlled attempts.
-            let (x1, q1, dense) = loop {
-                let r = rodas4::step(sys, *t, x, q, h, &f0x, &f0q, &jac);
-                self.stats.rhs_evals += 5;
-                let err = self.error_norm(x, &r.x, &r.err_x, q, &r.q, &r.err_q);
+            let r = loop {
+                let r = rodas4::step(sys, t0, &x0, &q0, h, &f0x, &f0q, &jac);
+                self.stats.rhs_evals += 6;
+                // The continuous output answers for the communication
+                // points, so its error is controlled as well: the step's
+                // interpolant must agree at mid-step with the cubic Hermite
+                // one through both ends and their slopes.
+                let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
+                let mid_x = r.dense.x_at(&x0, &r.x, 0.5);
+                let mid_q = r.dense.q_at(&q0, &r.q, 0.5);
+                let herm_x = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
+                let herm_q = (q0 + r.q) * 0.5 + (f0q - f1q) * (h / 8.0);
+                let err_dense =
+                    self.error_norm(&x0, &r.x, &(mid_x - herm_x), &q0, &r.q, &(mid_q - herm_q));
+                let err = self
+                    .error_norm(&x0, &r.x, &r.err_x, &q0, &r.q, &r.err_q)
+                    .max(err_dense);
+                (self.fx, self.fq) = (f1x, f1q);
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let fac = if err.is_finite() {
                     (err.powf(0.25) / 0.9).clamp(1.0 / 6.0, 5.0)
@@ -331,87 +447,105 @@ impl<const N: usize, const Q: usize> Integrator<N, Q> {
                     if self.rejected_last {
                         h_new = h_new.min(h);
                     }
-                    // A step shortened to land on t_end says little about
-                    // the step size the dynamics allow.
-                    if h == span && h < h_free {
-                        h_new = h_new.max(h_free);
-                    }
                     self.first = false;
                     self.rejected_last = false;
                     self.h_old = h;
                     self.err_old = err.max(1e-2);
                     self.h = h_new;
                     self.stats.steps += 1;
-                    break (r.x, r.q, r.dense);
+                    self.f_valid = true;
+                    break r;
                 }
                 self.stats.rejected += 1;
                 self.rejected_last = true;
                 h /= fac;
                 self.h = h;
-                if h < self.h_min.max(t.abs() * 1e-15) {
-                    return Err(SolverError::StepTooSmall { t: *t, h });
+                if h < self.h_min.max(t0.abs() * 1e-15) {
+                    return Err(SolverError::StepTooSmall { t: t0, h });
                 }
             };
 
             // Events: an indicator now on the side its mode forbids.
-            let t1 = *t + h;
+            let t1 = t0 + h;
             let w = sys.watch();
-            let g1 = sys.indicators(t1, &x1);
+            let g1 = sys.indicators(t1, &r.x);
             if (0..M).any(|k| w[k].sign() * g1[k] > 0.0) {
-                let g0 = sys.indicators(*t, x);
+                let g0 = sys.indicators(t0, &x0);
                 let mut first: Option<(f64, usize)> = None;
                 for k in 0..M {
-                    let s = w[k].sign();
-                    if s * g1[k] <= 0.0 {
+                    let sign = w[k].sign();
+                    if sign * g1[k] <= 0.0 {
                         continue;
                     }
-                    let theta = if s * g0[k] >= 0.0 {
+                    let theta = if sign * g0[k] >= 0.0 {
                         0.0
                     } else {
-                        locate(|th| s * sys.indicators(*t + th * h, &dense.x_at(x, &x1, th))[k])
+                        locate(|th| {
+                            sign * sys.indicators(t0 + th * h, &r.dense.x_at(&x0, &r.x, th))[k]
+                        })
                     };
                     if first.is_none_or(|(th, _)| theta < th) {
                         first = Some((theta, k));
                     }
                 }
                 let (theta, k) = first.expect("an indicator fired");
-                if theta * h > 1e-13 * t.abs().max(1.0) {
-                    // Redo the step to end on the event: full accuracy there.
+                if theta * h > 1e-13 * t0.abs().max(1.0) {
+                    // Retake the step to end on the event: full accuracy there.
                     let h_ev = theta * h;
-                    let r = rodas4::step(sys, *t, x, q, h_ev, &f0x, &f0q, &jac);
+                    let re = rodas4::step(sys, t0, &x0, &q0, h_ev, &f0x, &f0q, &jac);
                     self.stats.rhs_evals += 5;
-                    if !r.finite() {
-                        return Err(SolverError::NotFinite { t: *t });
+                    if !re.finite() {
+                        return Err(SolverError::NotFinite { t: t0 });
                     }
-                    *t += h_ev;
-                    *x = r.x;
-                    *q = r.q;
+                    self.keep_step(sys.mode(), t0, &x0, &q0, t0 + h_ev, &re.x, &re.q, &re.dense);
                     switches_here = 0;
                 } else {
                     switches_here += 1;
                     if switches_here > MAX_SWITCHES_AT_ONE_TIME {
                         return Err(SolverError::Chattering {
-                            t: *t,
+                            t: t0,
                             indicator: k,
                         });
                     }
                 }
-                sys.switch(k, *t, x);
+                sys.switch(k, self.t, &mut self.x);
+                self.f_valid = false;
                 self.stats.events += 1;
-                on_event(k, *t);
-                if self.settle_others(sys, *t, x, Some(k))? {
-                    on_event(usize::MAX, *t);
+                on_event(k, self.t);
+                if self.settle_others(sys, Some(k))? {
+                    on_event(usize::MAX, self.t);
                 }
                 self.restart();
                 continue;
             }
             switches_here = 0;
-            // Only an unshortened landing step ends exactly on t_end.
-            *t = if h == span { t_end } else { t1 };
-            *x = x1;
-            *q = q1;
+            self.keep_step(sys.mode(), t0, &x0, &q0, t1, &r.x, &r.q, &r.dense);
         }
         Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn keep_step(
+        &mut self,
+        mode: Mo,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: &Vector<Q>,
+        t1: f64,
+        x1: &Vector<N>,
+        q1: &Vector<Q>,
+        dense: &Dense<N, Q>,
+    ) {
+        self.t_a = t0;
+        self.x_a = *x0;
+        self.q_a = *q0;
+        self.x_b = *x1;
+        self.q_b = *q1;
+        self.dense = *dense;
+        self.mode_a = mode;
+        self.t = t1;
+        self.x = *x1;
+        self.q = *q1;
     }
 }
 

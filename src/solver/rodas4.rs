@@ -57,7 +57,7 @@ const E35: f64 = -0.6594389125716872e+01;
 
 /// Coefficients of the continuous output of one step:
 /// y(t0 + s h) = (1 - s) y0 + s (y1 + (1 - s) (a + s b)).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Dense<const N: usize, const Q: usize> {
     pub ax: Vector<N>,
     pub bx: Vector<N>,

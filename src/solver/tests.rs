@@ -7,6 +7,8 @@ struct Linear {
 }
 
 impl HybridSystem<2, 1, 0> for Linear {
+    type Mode = ();
+    fn mode(&self) {}
     fn rhs(&self, _t: f64, x: &Vector<2>) -> (Vector<2>, Vector<1>) {
         (self.a * x, Vector1::new(x[0] * x[0]))
     }
@@ -34,13 +36,29 @@ fn stiff_linear_system_meets_its_tolerance() {
         a: Matrix2::new(-1.0, 0.0, 1e4, -1e4),
     };
     for rtol in [1e-4, 1e-6, 1e-8] {
-        let mut integ = Integrator::new(rtol, Vector2::repeat(rtol), Vector1::repeat(rtol));
-        let (mut t, mut x, mut q) = (0.0, Vector2::new(1.0, 0.0), Vector1::zeros());
+        let mut integ = Integrator::new(
+            rtol,
+            Vector2::repeat(rtol),
+            Vector1::repeat(rtol),
+            0.0,
+            Vector2::new(1.0, 0.0),
+            Vector1::zeros(),
+            (),
+        );
+        let mut worst: f64 = 0.0;
         for k in 1..=100 {
-            integ
-                .advance(&mut sys, &mut t, &mut x, &mut q, k as f64 * 0.02, |_, _| {})
-                .unwrap();
+            let t = k as f64 * 0.02;
+            integ.advance_to(&mut sys, t, |_, _| {}).unwrap();
+            // The continuous output between steps is accurate too.
+            let s = integ.sample(t);
+            worst = worst.max((s.x[0] - (-t).exp()).abs());
         }
+        assert!(
+            worst < 20.0 * rtol,
+            "rtol {rtol}: continuous output off by {worst}"
+        );
+        let s = integ.sample(2.0);
+        let (x, q) = (s.x, s.q);
         let e = (-2.0f64).exp();
         // x1 follows x0 after the fast transient: x1 = 1e4/(1e4-1) (e^-t - e^-1e4t).
         let x1 = 1e4 / (1e4 - 1.0) * e;
@@ -72,6 +90,10 @@ struct Stick {
 }
 
 impl HybridSystem<2, 0, 1> for Stick {
+    type Mode = bool;
+    fn mode(&self) -> bool {
+        self.free
+    }
     fn rhs(&self, t: f64, x: &Vector<2>) -> (Vector<2>, Vector<0>) {
         if self.free {
             (
@@ -115,15 +137,21 @@ impl HybridSystem<2, 0, 1> for Stick {
 #[test]
 fn events_are_located_and_switch_modes() {
     let mut sys = Stick { free: true };
-    let mut integ = Integrator::new(1e-8, Vector2::repeat(1e-8), Vector::<0>::zeros());
     // x(0) = 0.5, v(0) = 0: reaches 0 at t = 1.
-    let (mut t, mut x, mut q) = (0.0, Vector2::new(0.5, 0.0), Vector::<0>::zeros());
+    let mut integ = Integrator::new(
+        1e-8,
+        Vector2::repeat(1e-8),
+        Vector::<0>::zeros(),
+        0.0,
+        Vector2::new(0.5, 0.0),
+        Vector::<0>::zeros(),
+        true,
+    );
     let mut events = Vec::new();
     integ
-        .advance(&mut sys, &mut t, &mut x, &mut q, 4.0, |k, te| {
-            events.push((k, te))
-        })
+        .advance_to(&mut sys, 4.0, |k, te| events.push((k, te)))
         .unwrap();
+    let x = integ.sample(4.0).x;
     assert_eq!(events.len(), 2, "{events:?}");
     assert!((events[0].1 - 1.0).abs() < 1e-9, "{events:?}");
     assert!((events[1].1 - 3.0).abs() < 1e-9, "{events:?}");

@@ -213,17 +213,17 @@ def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable():
     f = inst.fmu
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    f.setInteger([inst.vr("max_internal_steps")], [20])
+    f.setInteger([inst.vr("max_internal_steps")], [40])
     inst.set(STARTUP["inputs"])
     f.exitInitializationMode()
     for k in range(100):
         f.doStep(k * 1e-3, 1e-3)
     saved = f.getFMUstate()
     before = inst.get(OUTPUTS)
-    # The start-up transient needs far more than 20 steps in 0.5 s.
-    assert status_of(lambda: f.doStep(0.1, 0.5)) == fmi2Discard
+    # The rest of the start-up transient needs far more than 40 steps.
+    assert status_of(lambda: f.doStep(0.1, 1.0)) == fmi2Discard
     text = inst.log.text()
-    assert "max_internal_steps = 20" in text and "reached t =" in text
+    assert "max_internal_steps = 40" in text and "reached t =" in text
     assert f.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.1)
     assert inst.get(OUTPUTS) == before  # the state is kept at the last communication point
     assert status_of(lambda: f.doStep(0.1, 1e-3)) == fmi2Error  # stepFailed: no more steps
