@@ -63,15 +63,21 @@ pub struct Simulation {
     pub model: Model,
     /// Inputs as last set; they reach the model at the next step or output read.
     pending: Inputs,
+    /// An input was set since they last reached the model (saves comparing
+    /// all inputs on every step).
+    inputs_touched: bool,
     pub start_time: f64,
     pub stop_time: Option<f64>,
     pub tolerance: f64,
-    /// The communication time, and the state and modes there (sampled
-    /// from the integrator, which may have run ahead).
+    /// The communication time, and the state and modes there: sampled
+    /// from the integrator (which may have run ahead) when first needed
+    /// after a step, so a doStep whose outputs nobody reads costs nothing
+    /// more than the integration.
     pub time: f64,
     pub x: Vector<NX>,
     pub q: Vector<NQ>,
     pub modes: Modes,
+    sampled: bool,
     pub integrator: Integrator<NX, NQ, Modes>,
     pub initialized: bool,
     pub events: EventRecord,
@@ -89,6 +95,7 @@ impl Simulation {
         let mut s = Simulation {
             model: Model::new(Parameters::default(), Inputs::default()),
             pending: Inputs::default(),
+            inputs_touched: false,
             start_time: 0.0,
             stop_time: None,
             tolerance: tol,
@@ -96,6 +103,7 @@ impl Simulation {
             x: Vector::<NX>::zeros(),
             q: Vector::<NQ>::zeros(),
             modes: Modes::default(),
+            sampled: true,
             integrator: Self::integrator_for(tol, 0.0),
             initialized: false,
             events: EventRecord::default(),
@@ -165,6 +173,18 @@ impl Simulation {
         self.x = self.model.initialize(self.start_time);
         self.q = Vector::<NQ>::zeros();
         self.modes = self.model.modes;
+        self.sampled = true;
+    }
+
+    /// Brings `x`, `q` and `modes` up to the communication time.
+    fn sample_now(&mut self) {
+        if !self.sampled {
+            let s = self.integrator.sample(self.time);
+            self.x = s.x;
+            self.q = s.q;
+            self.modes = s.mode.unwrap_or(self.model.modes);
+            self.sampled = true;
+        }
     }
 
     /// Leave initialisation: the state at the start time is fixed from here.
@@ -190,7 +210,7 @@ impl Simulation {
     /// restarts there from the sampled state, dropping what it computed
     /// ahead under the old inputs.
     fn sync_inputs(&mut self) {
-        if self.pending == self.model.inputs {
+        if !std::mem::take(&mut self.inputs_touched) || self.pending == self.model.inputs {
             return;
         }
         if !self.initialized {
@@ -210,17 +230,25 @@ impl Simulation {
 
     /// Put the integrator and the model's modes back at the communication time.
     fn restart_here(&mut self) {
+        self.sample_now();
         self.model.modes = self.modes;
         self.integrator.reset(self.time, self.x, self.q, self.modes);
     }
 
     pub fn outputs(&mut self) -> Outputs {
         self.sync_inputs();
+        self.sample_now();
         // The model's own modes are those where the integrator has reached.
         let ahead = self.model.modes;
         self.model.modes = self.modes;
-        let out = self.model.outputs(self.time, &self.x, &self.q);
+        let mut out = self.model.outputs(self.time, &self.x, &self.q);
         self.model.modes = ahead;
+        let st = self.integrator.stats;
+        let count = |n: u64| i32::try_from(n).unwrap_or(i32::MAX);
+        out.solver_steps = count(st.steps + st.rejected);
+        out.solver_rhs_evaluations = count(st.rhs_evals);
+        out.solver_jacobian_evaluations = count(st.jacobian_evals);
+        out.solver_events = count(st.events);
         out
     }
 
@@ -349,6 +377,7 @@ impl Simulation {
             _ => self.pending.real_mut(vr),
         };
         *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        self.inputs_touched |= v.causality == Causality::Input;
         if v.causality == Causality::Parameter {
             self.prepare_initial_state();
         }
@@ -391,6 +420,7 @@ impl Simulation {
             Causality::Input => self.pending.integer_mut(vr),
         };
         *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        self.inputs_touched |= v.causality == Causality::Input;
         Ok(Taken::Exactly)
     }
 
@@ -441,8 +471,11 @@ impl Simulation {
                 Err(format!("{name} is not finite"))
             }
         };
-        all_finite("the state", self.x.as_slice())?;
-        all_finite("the energy integrals", self.q.as_slice())?;
+        let mut now = self.clone();
+        now.sample_now();
+        let (x, modes) = (now.x, now.modes);
+        all_finite("the state", x.as_slice())?;
+        all_finite("the energy integrals", now.q.as_slice())?;
         all_finite(
             "the clock",
             &[self.time, self.start_time, self.model.valves.t_ref],
@@ -470,10 +503,12 @@ impl Simulation {
         {
             return Err("a valve position is outside [0, 1]".into());
         }
-        if self.model.modes.stuck && self.x[model::WS] != 0.0 {
+        if (modes.stuck && x[model::WS] != 0.0)
+            || (self.model.modes.stuck && self.integrator.x[model::WS] != 0.0)
+        {
             return Err("the shaft is held by stiction but turning".into());
         }
-        if self.x[model::WS] < 0.0 {
+        if x[model::WS] < 0.0 {
             return Err("the motor turns backwards".into());
         }
         self.integrator
@@ -507,6 +542,7 @@ impl Simulation {
             Causality::Input => self.pending.boolean_mut(vr),
         };
         *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        self.inputs_touched |= v.causality == Causality::Input;
         if v.causality == Causality::Parameter {
             self.prepare_initial_state();
         }
@@ -557,15 +593,11 @@ impl Simulation {
             .advance_to(&mut self.model, t_end, |k, te| events.push(k, te));
         let failure = match r {
             Ok(()) => {
-                let s = self.integrator.sample(t_end);
-                if s.x.iter().chain(s.q.iter()).all(|v| v.is_finite()) {
-                    self.time = t_end;
-                    self.x = s.x;
-                    self.q = s.q;
-                    self.modes = s.mode.unwrap_or(self.model.modes);
-                    return Ok(());
-                }
-                fail(SolverError::NotFinite { t: t_end }.to_string(), t_end)
+                // Accepted steps are finite (checked in the integrator), and
+                // so is their continuous output; GetReal checks again.
+                self.time = t_end;
+                self.sampled = false;
+                return Ok(());
             }
             Err(SolverError::TooManySteps { t }) => fail(
                 format!(

@@ -195,8 +195,8 @@ mod tests {
         s.sim.model.inputs.valve_opening = f64::NAN;
         refused(&s, "valve_opening");
         let mut s = good.clone();
-        s.sim.x[1] = f64::INFINITY;
-        refused(&s, "state is not finite");
+        s.sim.integrator.x[1] = f64::INFINITY;
+        refused(&s, "integrator");
         let mut s = good.clone();
         s.sim.model.modes.stuck = true;
         refused(&s, "stiction");

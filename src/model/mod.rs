@@ -150,7 +150,9 @@ impl Model {
     pub fn valve_positions(&self, t: f64) -> ([f64; 4], [f64; 4]) {
         let s = commands(&self.inputs);
         let tv = self.params.switching_time_constant;
-        if tv <= 0.0 {
+        // Ideal switching; no valve still moving; or 40 time constants on,
+        // where the remaining lag (e^-40 of a stroke) is below rounding.
+        if tv <= 0.0 || self.valves.y_ref == s || t - self.valves.t_ref > 40.0 * tv {
             return (s, [0.0; 4]);
         }
         let decay = (-(t - self.valves.t_ref) / tv).exp();
@@ -287,6 +289,11 @@ impl Model {
                 0.0
             },
             E_makeup: e[E_MAKEUP],
+            // The solver's counters are not physics: the simulation fills them.
+            solver_steps: 0,
+            solver_rhs_evaluations: 0,
+            solver_jacobian_evaluations: 0,
+            solver_events: 0,
         }
     }
 }

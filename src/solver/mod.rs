@@ -433,14 +433,15 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 (self.fx, self.fq) = (f1x, f1q);
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let fac = if err.is_finite() {
-                    (err.powf(0.25) / 0.9).clamp(1.0 / 6.0, 5.0)
+                    (err.sqrt().sqrt() / 0.9).clamp(1.0 / 6.0, 5.0)
                 } else {
                     6.0
                 };
                 if ok {
                     let mut fac = fac;
                     if !self.first {
-                        let pred = (self.h_old / h) * (err * err / self.err_old).powf(0.25) / 0.9;
+                        let pred =
+                            (self.h_old / h) * (err * err / self.err_old).sqrt().sqrt() / 0.9;
                         fac = fac.max(pred.clamp(1.0 / 6.0, 5.0));
                     }
                     let mut h_new = h / fac;

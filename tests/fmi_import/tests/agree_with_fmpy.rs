@@ -15,9 +15,19 @@ fn fmu_path() -> PathBuf {
         .unwrap_or_else(|| root().join("fmu/DigitalHydrostaticTransmission.fmu"))
 }
 
-/// A CSV with a header line: column name -> values.
+/// A CSV (or gzipped CSV) with a header line: column name -> values.
 fn read_csv(path: &Path) -> Option<BTreeMap<String, Vec<f64>>> {
-    let text = std::fs::read_to_string(path).ok()?;
+    let text = if path.exists() {
+        std::fs::read_to_string(path).ok()?
+    } else {
+        use std::io::Read;
+        let gz = std::fs::File::open(path.with_extension("csv.gz")).ok()?;
+        let mut s = String::new();
+        flate2::read::GzDecoder::new(gz)
+            .read_to_string(&mut s)
+            .ok()?;
+        s
+    };
     let mut lines = text.lines();
     let names: Vec<String> = lines
         .next()?
@@ -177,7 +187,8 @@ fn the_fmi_crate_reads_the_model_description() {
     assert_eq!(md.fmi_version, "2.0");
     assert_eq!(md.model_name, "DigitalHydrostaticTransmission");
     assert!(md.co_simulation.is_some());
-    assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len());
+    // The Real outputs above, and the solver's four Integer counters.
+    assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len() + 4);
 }
 
 #[test]
