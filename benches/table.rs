@@ -1,1 +1,175 @@
-fn main() {}
+//! The benchmark table: the packaged FMU, through its FMI C functions, on
+//! the paper's start-up (2 s) and the 30 s duty cycle, at communication
+//! steps 1e-4, 1e-3, 1e-2 s and tolerances 1e-4, 1e-6, 1e-8; with the
+//! scipy reference timed at the same tolerances when DHT_PYTHON names a
+//! Python with scipy. `cargo xtask bench` runs it and writes the table to
+//! target/bench/table.md.
+
+mod support;
+
+use std::fmt::Write as _;
+use std::time::Instant;
+use support::*;
+
+/// Best wall time of `f` over repetitions filling at least `budget` seconds.
+fn best_time(budget: f64, mut f: impl FnMut()) -> f64 {
+    let start = Instant::now();
+    let mut best = f64::INFINITY;
+    let mut reps = 0;
+    while reps < 3 || start.elapsed().as_secs_f64() < budget {
+        let t0 = Instant::now();
+        f();
+        best = best.min(t0.elapsed().as_secs_f64());
+        reps += 1;
+    }
+    best
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn scipy_seconds(python: &str, scenario: &str, rtol: f64, sampling: &str) -> Option<f64> {
+    let out = std::process::Command::new(python)
+        .arg(root().join("benches/scipy_time.py"))
+        .args([
+            "--scenario",
+            scenario,
+            "--rtol",
+            &rtol.to_string(),
+            "--sampling",
+            sampling,
+        ])
+        .args(["--repeat", if sampling == "exact" { "1" } else { "3" }])
+        .output()
+        .ok()?;
+    String::from_utf8_lossy(&out.stdout).trim().parse().ok()
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let fmu = load();
+    let budget = if quick { 0.05 } else { 0.3 };
+    let mut md = String::new();
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap().trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let _ = writeln!(
+        md,
+        "Machine: {cpu}, {} cores; one thread; wall time of the best of repeated runs.\n",
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    );
+    let _ = writeln!(
+        md,
+        "| scenario | comm. step [s] | tolerance | CPU per simulated s [ms] | per doStep [µs] | median / worst doStep [µs] | internal steps | RHS evals | Jacobians | events | worst deviation from reference (of range) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut startup_1ms: Vec<(f64, f64)> = Vec::new();
+    for name in ["startup", "duty_cycle"] {
+        let sc = scenario(name);
+        let reference = reference(name);
+        for dt in [1e-4, 1e-3, 1e-2] {
+            for tol in [1e-4, 1e-6, 1e-8] {
+                let n = (sc.t_stop / dt).round();
+                let t = best_time(budget, || {
+                    fmu.run(&sc, dt, tol, false, false);
+                });
+                let counted = fmu.run(&sc, dt, tol, true, false);
+                let acc = accuracy(&counted, &reference, dt);
+                let mut each = fmu.run(&sc, dt, tol, false, true).step_times;
+                let worst = percentile(&mut each, 1.0);
+                let median = percentile(&mut each, 0.5);
+                if name == "startup" && dt == 1e-3 {
+                    startup_1ms.push((tol, t));
+                }
+                let _ = writeln!(
+                    md,
+                    "| {name} | {dt:e} | {tol:e} | {:.3} | {:.3} | {:.3} / {:.1} | {} | {} | {} | {} | {:.1e} |",
+                    t / sc.t_stop * 1e3,
+                    t / n * 1e6,
+                    median * 1e6,
+                    worst * 1e6,
+                    counted.steps,
+                    counted.rhs,
+                    counted.jac,
+                    counted.events,
+                    acc
+                );
+                eprint!(".");
+            }
+        }
+    }
+    eprintln!();
+
+    // Linear growth: the start-up run on to 200 s against 2 s.
+    let mut long = scenario("startup");
+    let t2 = best_time(budget, || {
+        fmu.run(&long, 1e-3, 1e-6, false, false);
+    });
+    long.t_stop = 200.0;
+    let t200 = best_time(budget, || {
+        fmu.run(&long, 1e-3, 1e-6, false, false);
+    });
+    let _ = writeln!(
+        md,
+        "\nCost against simulated time (start-up, 1 ms, 1e-6): 2 s in {:.3} ms, 200 s in {:.3} ms: {:.3} ms and {:.3} ms per simulated second.",
+        t2 * 1e3,
+        t200 * 1e3,
+        t2 / 2.0 * 1e3,
+        t200 / 200.0 * 1e3
+    );
+
+    // doStep plus reading every output, as a master reading all of them each step.
+    let sc = scenario("startup");
+    let t_read = best_time(budget, || {
+        fmu.run(&sc, 1e-3, 1e-6, true, false);
+    });
+    let _ = writeln!(
+        md,
+        "With all 17 Real outputs read at every communication point: {:.3} µs per doStep (start-up, 1 ms, 1e-6).",
+        t_read / 2000.0 * 1e6
+    );
+
+    if let Ok(python) = std::env::var("DHT_PYTHON") {
+        let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, CPU time:\n");
+        let _ = writeln!(md, "| tolerance | FMU, 1 ms steps [ms] | scipy, dense output [ms] | ratio | scipy, stopping every 1 ms [ms] | ratio |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|");
+        for (tol, t) in startup_1ms {
+            let dense = scipy_seconds(&python, "startup", tol, "dense");
+            let exact = if quick {
+                None
+            } else {
+                scipy_seconds(&python, "startup", tol, "exact")
+            };
+            let fmt = |s: Option<f64>| {
+                s.map(|s| format!("{:.1}", s * 1e3))
+                    .unwrap_or_else(|| "n/a".into())
+            };
+            let ratio = |s: Option<f64>| {
+                s.map(|s| format!("{:.0}", s / t))
+                    .unwrap_or_else(|| "n/a".into())
+            };
+            let _ = writeln!(
+                md,
+                "| {tol:e} | {:.3} | {} | {} | {} | {} |",
+                t * 1e3,
+                fmt(dense),
+                ratio(dense),
+                fmt(exact),
+                ratio(exact)
+            );
+        }
+    }
+    print!("{md}");
+    let dir = root().join("target/bench");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("table.md"), &md).unwrap();
+}

@@ -24,8 +24,15 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
 }
 
-type InstantiateFn =
-    unsafe extern "C" fn(*const c_char, c_int, *const c_char, *const c_char, *const Callbacks, c_int, c_int) -> Comp;
+type InstantiateFn = unsafe extern "C" fn(
+    *const c_char,
+    c_int,
+    *const c_char,
+    *const c_char,
+    *const Callbacks,
+    c_int,
+    c_int,
+) -> Comp;
 
 pub struct Fmu {
     _lib: Library,
@@ -52,7 +59,10 @@ pub fn load() -> Fmu {
         .unwrap_or_else(|e| panic!("{}: {e} (run `cargo xtask fmu` first)", fmu.display()));
     let mut zip = zip::ZipArchive::new(file).unwrap();
     let mut xml = String::new();
-    zip.by_name("modelDescription.xml").unwrap().read_to_string(&mut xml).unwrap();
+    zip.by_name("modelDescription.xml")
+        .unwrap()
+        .read_to_string(&mut xml)
+        .unwrap();
     let mut so = Vec::new();
     zip.by_name("binaries/linux64/DigitalHydrostaticTransmission.so")
         .unwrap()
@@ -74,8 +84,8 @@ pub fn load() -> Fmu {
         let lib = Library::new(&path).unwrap();
         macro_rules! sym {
             ($n:literal) => {{
-                let s: Symbol<*const c_void> = lib.get($n).unwrap();
-                std::mem::transmute::<*const c_void, _>(*s)
+                let s: Symbol<_> = lib.get($n).unwrap();
+                *s
             }};
         }
         Fmu {
@@ -173,13 +183,21 @@ pub fn reference(name: &str) -> BTreeMap<String, Vec<f64>> {
         Ok(t) => t,
         Err(_) => {
             let mut s = String::new();
-            let f = std::fs::File::open(dir.join(format!("{name}.csv.gz"))).expect("reference trace");
-            flate2::read::GzDecoder::new(f).read_to_string(&mut s).unwrap();
+            let f =
+                std::fs::File::open(dir.join(format!("{name}.csv.gz"))).expect("reference trace");
+            flate2::read::GzDecoder::new(f)
+                .read_to_string(&mut s)
+                .unwrap();
             s
         }
     };
     let mut lines = text.lines();
-    let names: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    let names: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_owned)
+        .collect();
     let mut cols = vec![Vec::new(); names.len()];
     for l in lines.filter(|l| !l.is_empty()) {
         for (c, v) in cols.iter_mut().zip(l.split(',')) {
@@ -319,7 +337,9 @@ pub fn accuracy(run: &Run, reference: &BTreeMap<String, Vec<f64>>, dt: f64) -> f
         let r = &reference[*o];
         let (lo, hi) = r
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
         let floor = if o.contains("pressure") {
             1e3
         } else if o.contains("flow") {

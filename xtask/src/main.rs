@@ -4,6 +4,7 @@
 //!   demo   build the FMU, simulate the paper's start-up through fmpy, write a CSV, a PNG and a summary
 //!   test   everything CI checks, with its own set-up (Debian packages, Python venv, cargo-fuzz)
 //!   fuzz   run the fuzz targets longer by hand: cargo xtask fuzz [SECONDS each, default 600]
+//!   bench  criterion benchmarks and the cost/accuracy table (target/bench/table.md)
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -315,12 +316,31 @@ fn task_test() -> Result<(), String> {
     Ok(())
 }
 
+/// The benchmarks: criterion's, then the table (with the scipy reference
+/// timed in the venv), printed and written to target/bench/table.md.
+fn task_bench(extra: &[String]) -> Result<(), String> {
+    let fmu = task_fmu()?;
+    let python = venv()?;
+    if !extra.iter().any(|a| a == "--table-only") {
+        run(cargo()
+            .args(["bench", "--quiet", "--bench", "fmu"])
+            .env("DHT_FMU", &fmu))?;
+    }
+    let mut c = cargo();
+    c.args(["bench", "--quiet", "--bench", "table", "--"])
+        .args(extra.iter().filter(|a| *a != "--table-only"))
+        .env("DHT_FMU", &fmu)
+        .env("DHT_PYTHON", &python);
+    run(&mut c)
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let r = match args.first().map(String::as_str) {
         Some("fmu") => task_fmu().map(|_| ()),
         Some("demo") => task_demo(&args[1..]),
         Some("test") => task_test(),
+        Some("bench") => task_bench(&args[1..]),
         Some("fuzz") => {
             let secs = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(600);
             fuzz(secs).map(|r| {
@@ -329,7 +349,7 @@ fn main() -> ExitCode {
                 }
             })
         }
-        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS]>".into()),
+        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS] | bench [--quick] [--table-only]>".into()),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
