@@ -13,6 +13,8 @@ pub enum Causality {
     Parameter,
     Input,
     Output,
+    /// States and derivatives that are not outputs.
+    Local,
 }
 
 /// One row of the table, as the FMI layer needs it to check a call.

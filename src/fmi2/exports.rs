@@ -10,15 +10,17 @@
 
 use super::state::{self, Snapshot};
 use super::types::*;
-use super::{barrier, guarded, log_to, Instance, State, ANY, CONFIGURING, INITIALIZED};
+use super::{barrier, guarded, log_to, Instance, State, ANY, CONFIGURING, INITIALIZED, ME_RUNNING};
 use crate::simulation::{FailureKind, Taken};
-use crate::variables::{GUID, MODEL_IDENTIFIER};
+use crate::variables::GUID;
 use std::ffi::{CStr, CString};
 use std::os::raw::c_char;
 
 const STEP_COMPLETE: u32 = State::StepComplete as u32;
 const READABLE: u32 = State::InitializationMode as u32 | INITIALIZED | State::Error as u32;
-const SETTABLE: u32 = CONFIGURING | STEP_COMPLETE;
+const SETTABLE: u32 = CONFIGURING | STEP_COMPLETE | ME_RUNNING;
+const EVENT_MODE: u32 = State::EventMode as u32;
+const CT_MODE: u32 = State::ContinuousTimeMode as u32;
 
 unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
     if n == 0 {
@@ -96,9 +98,9 @@ pub unsafe extern "C" fn fmi2Instantiate(
         if name.is_empty() {
             return refuse("fmi2Instantiate: the instance name must not be empty");
         }
-        if fmuType != fmi2CoSimulation {
+        if fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange {
             return refuse(&format!(
-                "fmi2Instantiate: {MODEL_IDENTIFIER} supports Co-Simulation only (fmuType {fmuType} requested)"
+                "fmi2Instantiate: fmuType {fmuType} is neither Model Exchange (0) nor Co-Simulation (1)"
             ));
         }
         match text(fmuGUID) {
@@ -110,7 +112,12 @@ pub unsafe extern "C" fn fmi2Instantiate(
                 ))
             }
         }
-        let inst = Box::new(Instance::new(cname, &callbacks, loggingOn != fmi2False));
+        let inst = Box::new(Instance::new(
+            cname,
+            &callbacks,
+            loggingOn != fmi2False,
+            fmuType == fmi2ModelExchange,
+        ));
         Box::into_raw(inst) as fmi2Component
     })
 }
@@ -200,7 +207,11 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Sta
         State::InitializationMode as u32,
         |inst| match inst.sim.initialize() {
             Ok(()) => {
-                inst.state = State::StepComplete;
+                inst.state = if inst.sim.model_exchange {
+                    State::EventMode
+                } else {
+                    State::StepComplete
+                };
                 inst.last_successful_time = inst.sim.time;
                 inst.log_events(&inst.sim.events);
                 fmi2OK
@@ -215,7 +226,7 @@ pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
     guarded(
         c,
         "fmi2Terminate",
-        STEP_COMPLETE | State::StepFailed as u32 | State::Error as u32,
+        STEP_COMPLETE | State::StepFailed as u32 | State::Error as u32 | ME_RUNNING,
         |inst| {
             inst.state = State::Terminated;
             fmi2OK
@@ -226,7 +237,9 @@ pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
 #[no_mangle]
 pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
     guarded(c, "fmi2Reset", ANY, |inst| {
+        let me = inst.sim.model_exchange;
         inst.sim = crate::simulation::Simulation::new();
+        inst.sim.model_exchange = me;
         inst.state = State::Instantiated;
         inst.last_successful_time = 0.0;
         fmi2OK
@@ -365,6 +378,9 @@ pub unsafe extern "C" fn fmi2SetBoolean(
         let (Some(vrs), Some(vals)) = (slice(vr, nvr), slice(value, nvr)) else {
             return null_array(inst, "fmi2SetBoolean");
         };
+        // Model Exchange: discrete inputs set in continuous-time mode (fmpy
+        // sets every input at every right-hand-side call) are held and take
+        // effect at the next event iteration.
         let r = inst
             .sim
             .set_all(vrs, vals, |s, r, v| s.set_boolean(r, v != fmi2False));
@@ -379,7 +395,7 @@ pub unsafe extern "C" fn fmi2SetInteger(
     nvr: usize,
     value: *const fmi2Integer,
 ) -> fmi2Status {
-    guarded(c, "fmi2SetInteger", SETTABLE, |inst| {
+    guarded(c, "fmi2SetInteger", SETTABLE & !CT_MODE, |inst| {
         let (Some(vrs), Some(vals)) = (slice(vr, nvr), slice(value, nvr)) else {
             return null_array(inst, "fmi2SetInteger");
         };
@@ -707,28 +723,234 @@ macro_rules! unsupported {
     };
 }
 
-unsupported!(fmi2GetDirectionalDerivative, "directional derivatives are not provided yet (providesDirectionalDerivative = false)",
-    (_u: *const fmi2ValueReference, _nu: usize, _z: *const fmi2ValueReference, _nz: usize, _dz: *const fmi2Real, _dv: *mut fmi2Real));
 unsupported!(fmi2SetRealInputDerivatives, "input derivatives are not used (canInterpolateInputs = false)",
     (_vr: *const fmi2ValueReference, _n: usize, _o: *const fmi2Integer, _v: *const fmi2Real));
 unsupported!(fmi2GetRealOutputDerivatives, "output derivatives are not provided (maxOutputDerivativeOrder = 0)",
     (_vr: *const fmi2ValueReference, _n: usize, _o: *const fmi2Integer, _v: *mut fmi2Real));
-// Model Exchange: not declared in this version's modelDescription.xml.
-unsupported!(
-    fmi2EnterEventMode,
-    "Model Exchange is not provided by this FMU",
-    ()
-);
-unsupported!(fmi2NewDiscreteStates, "Model Exchange is not provided by this FMU", (_e: *mut std::os::raw::c_void));
-unsupported!(
-    fmi2EnterContinuousTimeMode,
-    "Model Exchange is not provided by this FMU",
-    ()
-);
-unsupported!(fmi2CompletedIntegratorStep, "Model Exchange is not provided by this FMU", (_n: fmi2Boolean, _e: *mut fmi2Boolean, _t: *mut fmi2Boolean));
-unsupported!(fmi2SetTime, "Model Exchange is not provided by this FMU", (_t: fmi2Real));
-unsupported!(fmi2SetContinuousStates, "Model Exchange is not provided by this FMU", (_x: *const fmi2Real, _n: usize));
-unsupported!(fmi2GetDerivatives, "Model Exchange is not provided by this FMU", (_x: *mut fmi2Real, _n: usize));
-unsupported!(fmi2GetEventIndicators, "Model Exchange is not provided by this FMU", (_x: *mut fmi2Real, _n: usize));
-unsupported!(fmi2GetContinuousStates, "Model Exchange is not provided by this FMU", (_x: *mut fmi2Real, _n: usize));
-unsupported!(fmi2GetNominalsOfContinuousStates, "Model Exchange is not provided by this FMU", (_x: *mut fmi2Real, _n: usize));
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
+    c: fmi2Component,
+    vUnknown_ref: *const fmi2ValueReference,
+    nUnknown: usize,
+    vKnown_ref: *const fmi2ValueReference,
+    nKnown: usize,
+    dvKnown: *const fmi2Real,
+    dvUnknown: *mut fmi2Real,
+) -> fmi2Status {
+    let allowed = State::InitializationMode as u32 | INITIALIZED;
+    guarded(c, "fmi2GetDirectionalDerivative", allowed, |inst| {
+        let (Some(u), Some(k), Some(seed), Some(out)) = (
+            slice(vUnknown_ref, nUnknown),
+            slice(vKnown_ref, nKnown),
+            slice(dvKnown, nKnown),
+            slice_mut(dvUnknown, nUnknown),
+        ) else {
+            return null_array(inst, "fmi2GetDirectionalDerivative");
+        };
+        if seed.iter().any(|s| !s.is_finite()) {
+            return inst.fail(
+                fmi2Error,
+                "fmi2GetDirectionalDerivative: a seed is not finite",
+            );
+        }
+        match inst.sim.directional_derivative(u, k, seed, out) {
+            Ok(()) if out.iter().all(|v| v.is_finite()) => fmi2OK,
+            Ok(()) => inst.fail(
+                fmi2Error,
+                "fmi2GetDirectionalDerivative: a derivative is not finite",
+            ),
+            Err(e) => inst.fail(fmi2Error, &format!("fmi2GetDirectionalDerivative: {e}")),
+        }
+    })
+}
+
+// ------------------------------------------------------------ Model Exchange
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2EnterEventMode(c: fmi2Component) -> fmi2Status {
+    guarded(c, "fmi2EnterEventMode", ME_RUNNING, |inst| {
+        inst.state = State::EventMode;
+        fmi2OK
+    })
+}
+
+#[repr(C)]
+pub struct fmi2EventInfo {
+    newDiscreteStatesNeeded: fmi2Boolean,
+    terminateSimulation: fmi2Boolean,
+    nominalsOfContinuousStatesChanged: fmi2Boolean,
+    valuesOfContinuousStatesChanged: fmi2Boolean,
+    nextEventTimeDefined: fmi2Boolean,
+    nextEventTime: fmi2Real,
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2NewDiscreteStates(
+    c: fmi2Component,
+    info: *mut fmi2EventInfo,
+) -> fmi2Status {
+    guarded(c, "fmi2NewDiscreteStates", EVENT_MODE, |inst| {
+        if info.is_null() {
+            return inst.fail(fmi2Error, "fmi2NewDiscreteStates: NULL eventInfo");
+        }
+        match inst.sim.update_discrete_states() {
+            Ok(u) => {
+                // The iteration runs to a fixed point inside, so one call settles it.
+                *info = fmi2EventInfo {
+                    newDiscreteStatesNeeded: fmi2False,
+                    terminateSimulation: fmi2False,
+                    nominalsOfContinuousStatesChanged: fmi2False,
+                    valuesOfContinuousStatesChanged: if u.values_changed {
+                        fmi2True
+                    } else {
+                        fmi2False
+                    },
+                    nextEventTimeDefined: fmi2False,
+                    nextEventTime: 0.0,
+                };
+                if u.modes_changed && inst.events_enabled() {
+                    let m = inst.sim.modes;
+                    inst.log(
+                        fmi2OK,
+                        "logEvents",
+                        &format!(
+                            "t = {:.9} s: modes now stuck {}, relief open {}, make-up pump line {}, motor line {}",
+                            inst.sim.time, m.stuck, m.relief_open, m.makeup_p, m.makeup_s
+                        ),
+                    );
+                }
+                fmi2OK
+            }
+            Err(e) => inst.fail(fmi2Error, &format!("fmi2NewDiscreteStates: {e}")),
+        }
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2EnterContinuousTimeMode(c: fmi2Component) -> fmi2Status {
+    guarded(c, "fmi2EnterContinuousTimeMode", EVENT_MODE, |inst| {
+        inst.state = State::ContinuousTimeMode;
+        fmi2OK
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
+    c: fmi2Component,
+    _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
+    enterEventMode: *mut fmi2Boolean,
+    terminateSimulation: *mut fmi2Boolean,
+) -> fmi2Status {
+    guarded(c, "fmi2CompletedIntegratorStep", CT_MODE, |inst| {
+        if enterEventMode.is_null() || terminateSimulation.is_null() {
+            return null_array(inst, "fmi2CompletedIntegratorStep");
+        }
+        inst.last_successful_time = inst.sim.time;
+        *enterEventMode = if inst.sim.event_pending() {
+            fmi2True
+        } else {
+            fmi2False
+        };
+        *terminateSimulation = fmi2False;
+        fmi2OK
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SetTime(c: fmi2Component, time: fmi2Real) -> fmi2Status {
+    guarded(c, "fmi2SetTime", ME_RUNNING, |inst| {
+        match inst.sim.set_time(time) {
+            Ok(()) => fmi2OK,
+            Err(e) => inst.fail(fmi2Error, &format!("fmi2SetTime: {e}")),
+        }
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SetContinuousStates(
+    c: fmi2Component,
+    x: *const fmi2Real,
+    nx: usize,
+) -> fmi2Status {
+    guarded(c, "fmi2SetContinuousStates", CT_MODE, |inst| {
+        let Some(x) = slice(x, nx) else {
+            return null_array(inst, "fmi2SetContinuousStates");
+        };
+        match inst.sim.set_continuous_states(x) {
+            Ok(()) => fmi2OK,
+            Err(e) => inst.fail(fmi2Error, &format!("fmi2SetContinuousStates: {e}")),
+        }
+    })
+}
+
+/// The getters of Model Exchange share their argument checks.
+unsafe fn me_get(
+    c: fmi2Component,
+    name: &str,
+    allowed: u32,
+    p: *mut fmi2Real,
+    n: usize,
+    f: impl FnOnce(&mut Instance, &mut [f64]) -> Result<(), String>,
+) -> fmi2Status {
+    guarded(c, name, allowed, |inst| {
+        let Some(out) = slice_mut(p, n) else {
+            return null_array(inst, name);
+        };
+        match f(inst, out) {
+            Ok(()) => fmi2OK,
+            Err(e) => inst.fail(fmi2Error, &format!("{name}: {e}")),
+        }
+    })
+}
+
+const ME_READABLE: u32 =
+    State::InitializationMode as u32 | ME_RUNNING | State::Terminated as u32 | State::Error as u32;
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetDerivatives(
+    c: fmi2Component,
+    x: *mut fmi2Real,
+    nx: usize,
+) -> fmi2Status {
+    me_get(c, "fmi2GetDerivatives", ME_READABLE, x, nx, |i, o| {
+        i.sim.derivatives(o)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetEventIndicators(
+    c: fmi2Component,
+    x: *mut fmi2Real,
+    nx: usize,
+) -> fmi2Status {
+    me_get(c, "fmi2GetEventIndicators", ME_READABLE, x, nx, |i, o| {
+        i.sim.event_indicators(o)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetContinuousStates(
+    c: fmi2Component,
+    x: *mut fmi2Real,
+    nx: usize,
+) -> fmi2Status {
+    me_get(c, "fmi2GetContinuousStates", ME_READABLE, x, nx, |i, o| {
+        i.sim.continuous_states(o)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetNominalsOfContinuousStates(
+    c: fmi2Component,
+    x: *mut fmi2Real,
+    nx: usize,
+) -> fmi2Status {
+    me_get(
+        c,
+        "fmi2GetNominalsOfContinuousStates",
+        ME_READABLE,
+        x,
+        nx,
+        |i, o| i.sim.nominals(o),
+    )
+}

@@ -26,11 +26,15 @@ pub enum State {
     StepFailed = 8,
     Terminated = 16,
     Error = 32,
+    /// Model Exchange.
+    EventMode = 64,
+    ContinuousTimeMode = 128,
 }
 
-pub const ANY: u32 = 63;
+pub const ANY: u32 = 255;
+pub const ME_RUNNING: u32 = State::EventMode as u32 | State::ContinuousTimeMode as u32;
 pub const INITIALIZED: u32 =
-    State::StepComplete as u32 | State::StepFailed as u32 | State::Terminated as u32;
+    State::StepComplete as u32 | State::StepFailed as u32 | State::Terminated as u32 | ME_RUNNING;
 pub const CONFIGURING: u32 = State::Instantiated as u32 | State::InitializationMode as u32;
 
 pub struct Instance {
@@ -73,14 +77,21 @@ fn status_category(status: fmi2Status) -> &'static str {
 }
 
 impl Instance {
-    fn new(name: CString, callbacks: &fmi2CallbackFunctions, logging_on: bool) -> Self {
+    fn new(
+        name: CString,
+        callbacks: &fmi2CallbackFunctions,
+        logging_on: bool,
+        model_exchange: bool,
+    ) -> Self {
+        let mut sim = Simulation::new();
+        sim.model_exchange = model_exchange;
         Instance {
             name,
             logger: callbacks.logger,
             environment: callbacks.componentEnvironment,
             categories: if logging_on { u32::MAX } else { 0 },
             state: State::Instantiated,
-            sim: Simulation::new(),
+            sim,
             last_successful_time: 0.0,
             states: Vec::new(),
         }
@@ -304,7 +315,12 @@ mod tests {
             stepFinished: None,
             componentEnvironment: std::ptr::null_mut(),
         };
-        Box::into_raw(Box::new(Instance::new(c"t".into(), &callbacks, false)))
+        Box::into_raw(Box::new(Instance::new(
+            c"t".into(),
+            &callbacks,
+            false,
+            false,
+        )))
     }
 
     #[test]

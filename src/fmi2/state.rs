@@ -132,8 +132,20 @@ pub fn check(s: &Snapshot) -> Result<(), String> {
     s.sim.validate()?;
     let running = matches!(
         s.state,
-        State::StepComplete | State::StepFailed | State::Terminated
+        State::StepComplete
+            | State::StepFailed
+            | State::Terminated
+            | State::EventMode
+            | State::ContinuousTimeMode
     );
+    let me_state = matches!(s.state, State::EventMode | State::ContinuousTimeMode);
+    let cs_state = matches!(s.state, State::StepComplete | State::StepFailed);
+    if (me_state && !s.sim.model_exchange) || (cs_state && s.sim.model_exchange) {
+        return Err(format!(
+            "state machine state {:?} belongs to the other interface",
+            s.state
+        ));
+    }
     let configuring = matches!(s.state, State::Instantiated | State::InitializationMode);
     if (running && !s.sim.initialized) || (configuring && s.sim.initialized) {
         return Err(format!(

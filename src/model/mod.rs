@@ -4,7 +4,7 @@
 //! derivatives, their Jacobian, event indicators and outputs.
 
 use crate::solver::{HybridSystem, Jacobian, Vector, Watch};
-use crate::variables::{Inputs, Outputs, Parameters};
+use crate::variables::{Inputs, Locals, Outputs, Parameters};
 use nalgebra::SMatrix;
 
 /// Continuous states: p_p, p_s, w_s, Q_z.
@@ -298,6 +298,27 @@ impl Model {
     }
 }
 
+impl Model {
+    /// The relief valve's lag state and every state derivative.
+    pub fn locals(&self, t: f64, x: &Vector<NX>) -> Locals {
+        let (dx, de) = self.rhs(t, x);
+        Locals {
+            relief_lag_flow: x[QZ],
+            der_pump_pressure: dx[PP],
+            der_motor_pressure: dx[PS],
+            der_motor_speed: dx[WS],
+            der_relief_lag_flow: dx[QZ],
+            der_E_pump: de[E_PUMP],
+            der_E_load: de[E_LOAD],
+            der_E_relief: de[E_RELIEF],
+            der_E_valve: de[E_VALVE],
+            der_E_leakage: de[E_LEAKAGE],
+            der_E_friction: de[E_FRICTION],
+            der_E_makeup: de[E_MAKEUP],
+        }
+    }
+}
+
 impl HybridSystem<NX, NQ, NE> for Model {
     type Mode = Modes;
 
@@ -442,3 +463,120 @@ fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
 
 #[cfg(test)]
 mod tests;
+
+/// Real inputs that enter the right-hand side smoothly, in the column order
+/// of [`Model::input_jacobian`]: pump_speed, valve_opening, load_torque.
+pub const NU: usize = 3;
+/// Continuous states seen from outside (Model Exchange): x then the energies.
+pub const NS: usize = NX + NQ;
+
+impl Model {
+    /// Partial derivatives of all state derivatives (x then energies) by the
+    /// full state and by the Real inputs, in the current modes.
+    pub fn full_jacobian(
+        &self,
+        t: f64,
+        x: &Vector<NX>,
+    ) -> (SMatrix<f64, NS, NS>, SMatrix<f64, NS, NU>) {
+        let j = self.jacobian(t, x);
+        let mut a = SMatrix::<f64, NS, NS>::zeros();
+        for r in 0..NX {
+            for c in 0..NX {
+                a[(r, c)] = j.fx_x[(r, c)];
+            }
+        }
+        for r in 0..NQ {
+            for c in 0..NX {
+                a[(NX + r, c)] = j.fq_x[(r, c)];
+            }
+        }
+        (a, self.input_jacobian(t, x))
+    }
+
+    /// Partial derivatives of the state derivatives by pump_speed,
+    /// valve_opening and load_torque. The valve opening is clamped to [0, 1];
+    /// at the bounds this is the derivative from inside the range.
+    pub fn input_jacobian(&self, t: f64, x: &Vector<NX>) -> SMatrix<f64, NS, NU> {
+        let p = &self.params;
+        let (c_p, c_s) = self.capacitances();
+        let f = self.flows(t, x);
+        let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
+        let mut b = SMatrix::<f64, NS, NU>::zeros();
+        // pump_speed: Q_p = w_p * disp.
+        b[(PP, 0)] = f.disp / c_p;
+        b[(NX + E_PUMP, 0)] = pp * f.disp;
+        // valve_opening: Q_r = u G_r f(dp).
+        let u_ok = (0.0..=1.0).contains(&self.inputs.valve_opening);
+        let dqr_du = if u_ok {
+            p.valve_conductance * orifice(pp - ps, p.laminar_pressure).0
+        } else {
+            0.0
+        };
+        b[(PP, 1)] = -dqr_du / c_p;
+        b[(PS, 1)] = dqr_du / c_s;
+        b[(NX + E_VALVE, 1)] = (pp - ps) * dqr_du;
+        // load_torque: I dw/dt = ... - M.
+        if !self.modes.stuck {
+            b[(WS, 2)] = -1.0 / p.motor_inertia;
+        }
+        b[(NX + E_LOAD, 2)] = ws;
+        b
+    }
+
+    /// The gradient of the Real output or local with value reference `vr`
+    /// by the full state and by the Real inputs, or None if `vr` is not one.
+    pub fn output_gradient(
+        &self,
+        t: f64,
+        x: &Vector<NX>,
+        e: &Vector<NQ>,
+        vr: u32,
+    ) -> Option<([f64; NS], [f64; NU])> {
+        use crate::variables::vr as v;
+        let p = &self.params;
+        let f = self.flows(t, x);
+        let (c_p, c_s) = self.capacitances();
+        let (mut gx, mut gu) = ([0.0; NS], [0.0; NU]);
+        let u_ok = (0.0..=1.0).contains(&self.inputs.valve_opening);
+        match vr {
+            v::PUMP_PRESSURE => gx[PP] = 1.0,
+            v::MOTOR_PRESSURE => gx[PS] = 1.0,
+            v::MOTOR_SPEED => gx[WS] = 1.0,
+            v::RELIEF_LAG_FLOW => gx[QZ] = 1.0,
+            v::RELIEF_FLOW => {
+                gx[PP] = f.dq_z_dp;
+                gx[QZ] = f.dq_z_dqz;
+            }
+            v::PUMP_FLOW => gu[0] = f.disp,
+            v::VALVE_FLOW => {
+                gx[PP] = f.dq_r;
+                gx[PS] = -f.dq_r;
+                if u_ok {
+                    gu[1] = p.valve_conductance * orifice(x[PP] - x[PS], p.laminar_pressure).0;
+                }
+            }
+            v::PUMP_TORQUE => gx[PP] = f.disp,
+            v::MOTOR_TORQUE => gx[PS] = p.motor_displacement,
+            v::E_PUMP => gx[NX + E_PUMP] = 1.0,
+            v::E_LOAD => gx[NX + E_LOAD] = 1.0,
+            v::E_RELIEF => gx[NX + E_RELIEF] = 1.0,
+            v::E_VALVE => gx[NX + E_VALVE] = 1.0,
+            v::E_LEAKAGE => gx[NX + E_LEAKAGE] = 1.0,
+            v::E_FRICTION => gx[NX + E_FRICTION] = 1.0,
+            v::E_MAKEUP => gx[NX + E_MAKEUP] = 1.0,
+            v::E_STORED => {
+                gx[PP] = c_p * x[PP];
+                gx[PS] = c_s * x[PS];
+                gx[WS] = p.motor_inertia * x[WS];
+            }
+            v::EFFICIENCY => {
+                if e[E_PUMP] > 0.0 {
+                    gx[NX + E_LOAD] = 1.0 / e[E_PUMP];
+                    gx[NX + E_PUMP] = -e[E_LOAD] / (e[E_PUMP] * e[E_PUMP]);
+                }
+            }
+            _ => return None,
+        }
+        Some((gx, gu))
+    }
+}

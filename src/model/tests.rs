@@ -264,3 +264,107 @@ fn energy_balance_holds_over_steps() {
     );
     assert!(!m.modes.stuck);
 }
+
+/// The input Jacobian and the output gradients against central differences.
+#[test]
+fn input_and_output_partials_match_finite_differences() {
+    use crate::variables::{vr, VARIABLES};
+    let mut r = Lcg(11);
+    for _ in 0..200 {
+        let mut m = random_model(&mut r);
+        m.inputs.valve_opening = r.range(0.1, 0.9);
+        let x = random_state(&mut r);
+        let e = Vector::<NQ>::from_fn(|i, _| {
+            r.range(1.0, 1e4) * if i == E_MAKEUP { -1e-3 } else { 1.0 }
+        });
+        let t = r.range(0.0, 0.05);
+        let dp_t = m.params.laminar_pressure;
+        if [x[PP] - x[PS], -x[PP], -x[PS]]
+            .iter()
+            .any(|s| (s.abs() - dp_t).abs() < 0.05 * dp_t)
+        {
+            continue;
+        }
+        let b = m.input_jacobian(t, &x);
+        for (c, input) in [vr::PUMP_SPEED, vr::VALVE_OPENING, vr::LOAD_TORQUE]
+            .into_iter()
+            .enumerate()
+        {
+            let base = *m.inputs.real_mut(input).unwrap();
+            let h = 1e-6 * base.abs().max(1e-3);
+            let eval = |m: &mut Model, v: f64| {
+                *m.inputs.real_mut(input).unwrap() = v;
+                let (dx, de) = m.rhs(t, &x);
+                let y: Vec<f64> = VARIABLES
+                    .iter()
+                    .filter_map(|var| m.outputs(t, &x, &e).real(var.vr))
+                    .collect();
+                (dx, de, y)
+            };
+            let (dxp, dep, yp) = eval(&mut m, base + h);
+            let (dxm, dem, ym) = eval(&mut m, base - h);
+            *m.inputs.real_mut(input).unwrap() = base;
+            for row in 0..NS {
+                let fd = if row < NX {
+                    (dxp[row] - dxm[row]) / (2.0 * h)
+                } else {
+                    (dep[row - NX] - dem[row - NX]) / (2.0 * h)
+                };
+                let an = b[(row, c)];
+                assert!(
+                    (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-9),
+                    "row {row} by input {input}: {fd} vs {an}"
+                );
+            }
+            let outs: Vec<u32> = VARIABLES
+                .iter()
+                .filter(|v| m.outputs(t, &x, &e).real(v.vr).is_some())
+                .map(|v| v.vr)
+                .collect();
+            for (k, &o) in outs.iter().enumerate() {
+                let (_, gu) = m
+                    .output_gradient(t, &x, &e, o)
+                    .expect("a gradient for every Real output");
+                let fd = (yp[k] - ym[k]) / (2.0 * h);
+                assert!(
+                    (fd - gu[c]).abs() <= 1e-5 * fd.abs().max(gu[c].abs()).max(1e-12),
+                    "output {o} by input {input}: {fd} vs {}",
+                    gu[c]
+                );
+            }
+        }
+        // Output gradients by the state.
+        for col in 0..NS {
+            let h = if col < NX {
+                1e-7 * STATE_SCALE[col]
+            } else {
+                1e-6 * e[col - NX].abs().max(1.0)
+            };
+            let shift = |s: f64| {
+                let (mut xx, mut ee) = (x, e);
+                if col < NX {
+                    xx[col] += s;
+                } else {
+                    ee[col - NX] += s;
+                }
+                (xx, ee)
+            };
+            let (xp, ep) = shift(h);
+            let (xm, em) = shift(-h);
+            for var in VARIABLES.iter() {
+                let Some(yp) = m.outputs(t, &xp, &ep).real(var.vr) else {
+                    continue;
+                };
+                let ym = m.outputs(t, &xm, &em).real(var.vr).unwrap();
+                let (gx, _) = m.output_gradient(t, &x, &e, var.vr).unwrap();
+                let fd = (yp - ym) / (2.0 * h);
+                assert!(
+                    (fd - gx[col]).abs() <= 1e-5 * fd.abs().max(gx[col].abs()).max(1e-12),
+                    "{} by state {col}: {fd} vs {}",
+                    var.name,
+                    gx[col]
+                );
+            }
+        }
+    }
+}

@@ -193,3 +193,54 @@ def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=FMU, steps_per_point=1):
     res = {o: out[:, i] for i, o in enumerate(outputs)}
     res["time"] = np.arange(n + 1) * dt
     return res
+
+
+INPUT_NAMES = ["pump1_on", "pump2_on", "pump3_on", "pump4_on", "pump_speed", "valve_opening", "load_torque"]
+
+
+def input_table(sc, dt):
+    """The scenario's inputs as an fmpy input signal: piecewise constant,
+    each change a pair of rows at the same time (a discontinuity, so fmpy
+    makes it a time event and holds the value over the following interval)."""
+    n, sched = input_schedule(sc, dt)
+    cur = dict(sc["inputs"])
+    rows = [(0.0, dict(cur))]
+    for k in sorted(k for k in sched if k > 0):
+        t = k * dt
+        rows.append((t, dict(cur)))
+        cur.update(sched[k])
+        rows.append((t, dict(cur)))
+    rows.append((n * dt, dict(cur)))
+    dtype = [("time", np.float64)] + [
+        (name, np.bool_ if name.endswith("_on") else np.float64) for name in INPUT_NAMES
+    ]
+    if 0 in sched:
+        rows[0][1].update(sched[0])
+    return np.array([(t,) + tuple(v[name] for name in INPUT_NAMES) for t, v in rows], dtype=dtype)
+
+
+def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=FMU):
+    """Run scenario `sc` as Model Exchange with fmpy's CVode; outputs
+    interpolated onto the grid k*dt (the post-event value at event times)."""
+    from fmpy import simulate_fmu
+
+    n = int(round(sc["t_stop"] / dt))
+    res = simulate_fmu(
+        str(fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=rtol,
+        stop_time=sc["t_stop"], output_interval=dt, start_values=dict(sc["parameters"]),
+        input=input_table(sc, dt), output=outputs,
+    )
+    t = res["time"]
+    grid = np.arange(n + 1) * dt
+    # Rightmost row at or before each grid time: after any event there.
+    idx = np.searchsorted(t, grid + 1e-12, side="right") - 1
+    out = {}
+    for o in outputs:
+        v = res[o].astype(float)
+        lo = np.clip(idx, 0, len(t) - 1)
+        hi = np.clip(idx + 1, 0, len(t) - 1)
+        span = np.where(t[hi] > t[lo], t[hi] - t[lo], 1.0)
+        w = np.clip((grid - t[lo]) / span, 0.0, 1.0)
+        out[o] = np.where(t[hi] > t[lo], v[lo] + w * (v[hi] - v[lo]), v[lo])
+    out["time"] = grid
+    return out

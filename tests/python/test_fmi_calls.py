@@ -149,14 +149,14 @@ def test_doStep_arguments_are_checked_and_the_state_kept():
 def test_unsupported_functions_say_so():
     inst = started()
     f = inst.fmu
-    vr = (ctypes.c_uint * 1)(inst.vr("motor_speed"))
+    vr = (ctypes.c_uint * 1)(inst.vr("pump_speed"))
     seed = (ctypes.c_double * 1)(1.0)
-    out = (ctypes.c_double * 1)()
-    assert status_of(lambda: f.fmi2GetDirectionalDerivative(f.component, vr, 1, vr, 1, seed, out)) == fmi2Error
-    assert "providesDirectionalDerivative" in inst.log.text()
     order = (ctypes.c_int * 1)(1)
     assert status_of(lambda: f.fmi2SetRealInputDerivatives(f.component, vr, 1, order, seed)) == fmi2Error
     assert "canInterpolateInputs" in inst.log.text()
+    assert status_of(lambda: f.fmi2GetRealOutputDerivatives(f.component, vr, 1, order, seed)) == fmi2Error
+    assert "maxOutputDerivativeOrder" in inst.log.text()
+    assert status_of(lambda: f.fmi2CancelStep(f.component)) == fmi2Error
     inst.free()
 
 

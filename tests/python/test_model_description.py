@@ -138,7 +138,16 @@ def test_model_structure():
     outs = {u.variable.name: u for u in MD.outputs}
     assert set(OUTPUTS) <= set(outs)
     direct = {u.variable.name: {d.name for d in u.dependencies} for u in MD.outputs}
-    assert direct["pump_pressure"] == set()
-    assert direct["valve_flow"] == {"valve_opening"}
+    # Outputs that are states depend on themselves only (no direct feedthrough).
+    assert direct["pump_pressure"] == {"pump_pressure"}
+    assert direct["E_pump"] == {"E_pump"}
+    assert direct["valve_flow"] == {"valve_opening", "pump_pressure", "motor_pressure"}
     assert direct["pump_flow"] == {"pump_speed", "pump1_on", "pump2_on", "pump3_on", "pump4_on"}
-    assert {u.variable.name for u in MD.initialUnknowns} == set(outs)
+    states = [d.variable.derivative.name for d in MD.derivatives]
+    assert states == ["pump_pressure", "motor_pressure", "motor_speed", "relief_lag_flow", "E_pump",
+                      "E_load", "E_relief", "E_valve", "E_leakage", "E_friction", "E_makeup"]
+    ders = {d.variable.name: {k.name for k in d.dependencies} for d in MD.derivatives}
+    assert ders["der(motor_speed)"] == {"motor_pressure", "motor_speed", "load_torque"}
+    initial = {u.variable.name for u in MD.initialUnknowns}
+    assert set(outs) <= initial and {d.variable.name for d in MD.derivatives} <= initial
+    assert MD.numberOfEventIndicators == 4

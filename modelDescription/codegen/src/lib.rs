@@ -20,6 +20,8 @@ pub enum Causality {
     Parameter,
     Input,
     Output,
+    /// Computed, not connected (states and derivatives that are not outputs).
+    Local,
 }
 
 #[derive(Clone, Debug)]
@@ -37,7 +39,25 @@ pub struct Variable {
     /// `positive`: the value must be strictly above zero (FMI's min is inclusive).
     pub positive: bool,
     pub depends: Vec<String>,
+    /// For a state derivative: the state it is the derivative of.
+    pub derivative_of: Option<String>,
     pub description: String,
+}
+
+impl Variable {
+    /// The Rust field name: the variable name with anything that is not
+    /// an identifier character dropped ("der(p)" becomes "der_p").
+    pub fn field(&self) -> String {
+        let mut f = String::new();
+        for c in self.name.chars() {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                f.push(c);
+            } else if c == '(' {
+                f.push('_');
+            }
+        }
+        f
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -60,6 +80,7 @@ pub struct ModelInfo {
     pub default_stop: f64,
     pub default_tolerance: f64,
     pub default_step: f64,
+    pub event_indicators: u32,
     pub log_categories: Vec<(String, String)>,
 }
 
@@ -159,6 +180,7 @@ impl VariableTable {
             default_stop: req_f64(m, "default_stop", "[model]")?,
             default_tolerance: req_f64(m, "default_tolerance", "[model]")?,
             default_step: req_f64(m, "default_step", "[model]")?,
+            event_indicators: req_f64(m, "event_indicators", "[model]")? as u32,
             log_categories,
         };
 
@@ -223,10 +245,16 @@ impl VariableTable {
             let v = v.as_table().ok_or("[[variable]] must be a table")?;
             let name = req_str(v, "name", "[[variable]]")?;
             let ctx = format!("variable {name}");
-            if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-                || name.starts_with(|c: char| c.is_ascii_digit())
-            {
-                return Err(format!("{ctx}: names must be identifiers"));
+            let ident = |n: &str| {
+                n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                    && !n.starts_with(|c: char| c.is_ascii_digit())
+            };
+            let is_der =
+                name.starts_with("der(") && name.ends_with(')') && ident(&name[4..name.len() - 1]);
+            if !ident(&name) && !is_der {
+                return Err(format!(
+                    "{ctx}: names must be identifiers or der(identifier)"
+                ));
             }
             if variables.iter().any(|o| o.name == name) {
                 return Err(format!("{ctx}: defined twice"));
@@ -235,6 +263,7 @@ impl VariableTable {
                 "parameter" => Causality::Parameter,
                 "input" => Causality::Input,
                 "output" => Causality::Output,
+                "local" => Causality::Local,
                 c => return Err(format!("{ctx}: unknown causality {c}")),
             };
             let var_type = match req_str(v, "type", &ctx)?.as_str() {
@@ -273,9 +302,10 @@ impl VariableTable {
                 (_, None) => (None, None),
             };
             let has_start = start_real.is_some() || start_bool.is_some();
-            if (causality == Causality::Output) == has_start {
+            let computed = matches!(causality, Causality::Output | Causality::Local);
+            if computed == has_start {
                 return Err(format!(
-                    "{ctx}: inputs and parameters need a start value, outputs (calculated) must not have one"
+                    "{ctx}: inputs and parameters need a start value, outputs and locals (calculated) must not have one"
                 ));
             }
             let depends = v
@@ -318,16 +348,38 @@ impl VariableTable {
                 max,
                 positive,
                 depends,
+                derivative_of: opt_str(v, "derivative_of"),
                 description: req_str(v, "description", &ctx)?,
             });
         }
+        let states: Vec<String> = variables
+            .iter()
+            .filter_map(|v| v.derivative_of.clone())
+            .collect();
         for v in &variables {
-            for d in &v.depends {
-                match variables.iter().find(|o| &o.name == d) {
-                    Some(o) if o.causality == Causality::Input => {}
+            if let Some(st) = &v.derivative_of {
+                match variables.iter().find(|o| &o.name == st) {
+                    Some(o) if o.var_type == VarType::Real && o.derivative_of.is_none() => {}
                     _ => {
                         return Err(format!(
-                            "variable {}: depends on {d}, which is not an input",
+                            "variable {}: derivative of {st}, which is not a Real variable",
+                            v.name
+                        ))
+                    }
+                }
+                if v.causality != Causality::Local || v.var_type != VarType::Real {
+                    return Err(format!(
+                        "variable {}: a derivative must be a Real local",
+                        v.name
+                    ));
+                }
+            }
+            for d in &v.depends {
+                match variables.iter().find(|o| &o.name == d) {
+                    Some(o) if o.causality == Causality::Input || states.contains(&o.name) => {}
+                    _ => {
+                        return Err(format!(
+                            "variable {}: depends on {d}, which is neither an input nor a state",
                             v.name
                         ))
                     }
@@ -357,18 +409,24 @@ impl VariableTable {
         );
         let _ = writeln!(
             x,
-            r#"<fmiModelDescription fmiVersion="2.0" modelName="{}" guid="{}" description="{}" author="{}" version="{}" license="{}" generationTool="{}" variableNamingConvention="flat" numberOfEventIndicators="0">"#,
+            r#"<fmiModelDescription fmiVersion="2.0" modelName="{}" guid="{}" description="{}" author="{}" version="{}" license="{}" generationTool="{}" variableNamingConvention="flat" numberOfEventIndicators="{}">"#,
             esc(&m.model_name),
             self.guid,
             esc(&m.description),
             esc(&m.author),
             esc(&m.version),
             esc(&m.license),
-            esc(&m.generation_tool)
+            esc(&m.generation_tool),
+            m.event_indicators
         );
         let _ = writeln!(
             x,
-            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>"#,
+            r#"  <ModelExchange modelIdentifier="{}" needsExecutionTool="false" completedIntegratorStepNotNeeded="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="true"/>"#,
+            esc(&m.model_identifier)
+        );
+        let _ = writeln!(
+            x,
+            r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="true"/>"#,
             esc(&m.model_identifier)
         );
         let _ = writeln!(x, "  <UnitDefinitions>");
@@ -411,10 +469,12 @@ impl VariableTable {
                 (Causality::Input, VarType::Real) => ("input", "continuous"),
                 (Causality::Output, VarType::Real) => ("output", "continuous"),
                 (Causality::Output, VarType::Boolean | VarType::Integer) => ("output", "discrete"),
+                (Causality::Local, VarType::Real) => ("local", "continuous"),
+                (Causality::Local, _) => ("local", "discrete"),
             };
             let initial = match v.causality {
                 Causality::Parameter => r#" initial="exact""#,
-                Causality::Output => r#" initial="calculated""#,
+                Causality::Output | Causality::Local => r#" initial="calculated""#,
                 Causality::Input => "",
             };
             let _ = writeln!(x, "    <!-- index {} -->", i + 1);
@@ -442,6 +502,9 @@ impl VariableTable {
                     }
                     if let Some(s) = v.start_real {
                         let _ = write!(a, r#" start="{s:?}""#);
+                    }
+                    if let Some(st) = &v.derivative_of {
+                        let _ = write!(a, r#" derivative="{}""#, self.index_of(st));
                     }
                     let _ = writeln!(x, "      <Real{a}/>");
                 }
@@ -492,11 +555,33 @@ impl VariableTable {
             );
         }
         let _ = writeln!(x, "    </Outputs>");
-        // No dependencies attribute here: at initialisation every output may
+        let derivatives: Vec<&Variable> = self
+            .variables
+            .iter()
+            .filter(|v| v.derivative_of.is_some())
+            .collect();
+        let _ = writeln!(x, "    <Derivatives>");
+        for v in &derivatives {
+            let _ = writeln!(
+                x,
+                r#"      <Unknown index="{}"{}/>"#,
+                self.index_of(&v.name),
+                deps_of(v)
+            );
+        }
+        let _ = writeln!(x, "    </Derivatives>");
+        // No dependencies attribute here: at initialisation every unknown may
         // depend on every input and parameter (the paper's p_p(0) does).
         let _ = writeln!(x, "    <InitialUnknowns>");
-        for v in &outputs {
-            let _ = writeln!(x, r#"      <Unknown index="{}"/>"#, self.index_of(&v.name));
+        let mut initial: Vec<usize> = outputs.iter().map(|v| self.index_of(&v.name)).collect();
+        for v in &derivatives {
+            initial.push(self.index_of(&v.name));
+            initial.push(self.index_of(v.derivative_of.as_ref().unwrap()));
+        }
+        initial.sort_unstable();
+        initial.dedup();
+        for i in initial {
+            let _ = writeln!(x, r#"      <Unknown index="{i}"/>"#);
         }
         let _ = writeln!(x, "    </InitialUnknowns>");
         let _ = writeln!(x, "  </ModelStructure>");
@@ -539,7 +624,7 @@ impl VariableTable {
             let _ = writeln!(
                 r,
                 "    pub const {}: u32 = {};",
-                v.name.to_uppercase(),
+                v.field().to_uppercase(),
                 v.vr
             );
         }
@@ -562,10 +647,50 @@ impl VariableTable {
         }
         let _ = writeln!(r, "];");
 
+        let ders: Vec<&Variable> = self
+            .variables
+            .iter()
+            .filter(|v| v.derivative_of.is_some())
+            .collect();
+        let state_vrs: Vec<String> = ders
+            .iter()
+            .map(|d| {
+                self.variables[self.index_of(d.derivative_of.as_ref().unwrap()) - 1]
+                    .vr
+                    .to_string()
+            })
+            .collect();
+        let der_vrs: Vec<String> = ders.iter().map(|d| d.vr.to_string()).collect();
+        let _ = writeln!(
+            r,
+            "/// Value references of the continuous states, in state-vector order."
+        );
+        let _ = writeln!(
+            r,
+            "pub const STATE_VRS: [u32; {}] = [{}];",
+            ders.len(),
+            state_vrs.join(", ")
+        );
+        let _ = writeln!(
+            r,
+            "/// Value references of the state derivatives, in the same order."
+        );
+        let _ = writeln!(
+            r,
+            "pub const DERIVATIVE_VRS: [u32; {}] = [{}];",
+            ders.len(),
+            der_vrs.join(", ")
+        );
+        let _ = writeln!(
+            r,
+            "pub const NUMBER_OF_EVENT_INDICATORS: usize = {};",
+            self.model.event_indicators
+        );
         for (sname, causality) in [
             ("Parameters", Causality::Parameter),
             ("Inputs", Causality::Input),
             ("Outputs", Causality::Output),
+            ("Locals", Causality::Local),
         ] {
             let vars: Vec<&Variable> = self
                 .variables
@@ -590,7 +715,7 @@ impl VariableTable {
                     .map(|u| format!(" [{u}]"))
                     .unwrap_or_default();
                 let _ = writeln!(r, "    /// {}{unit}", v.description.replace('\n', " "));
-                let _ = writeln!(r, "    pub {}: {ty},", v.name);
+                let _ = writeln!(r, "    pub {}: {ty},", v.field());
             }
             let _ = writeln!(r, "}}");
             let _ = writeln!(r, "impl Default for {sname} {{");
@@ -605,7 +730,7 @@ impl VariableTable {
                     (VarType::Boolean, _, Some(b)) => format!("{b}"),
                     (VarType::Boolean, _, None) => "false".to_owned(),
                 };
-                let _ = writeln!(r, "            {}: {val},", v.name);
+                let _ = writeln!(r, "            {}: {val},", v.field());
             }
             let _ = writeln!(r, "        }}");
             let _ = writeln!(r, "    }}");
@@ -628,7 +753,7 @@ impl VariableTable {
                 );
                 let _ = writeln!(r, "        match vr {{");
                 for v in vars.iter().filter(|v| v.var_type == ty) {
-                    let _ = writeln!(r, "            {} => Some(self.{}),", v.vr, v.name);
+                    let _ = writeln!(r, "            {} => Some(self.{}),", v.vr, v.field());
                 }
                 let _ = writeln!(r, "            _ => None,");
                 let _ = writeln!(r, "        }}");
@@ -640,7 +765,7 @@ impl VariableTable {
                 );
                 let _ = writeln!(r, "        match vr {{");
                 for v in vars.iter().filter(|v| v.var_type == ty) {
-                    let _ = writeln!(r, "            {} => Some(&mut self.{}),", v.vr, v.name);
+                    let _ = writeln!(r, "            {} => Some(&mut self.{}),", v.vr, v.field());
                 }
                 let _ = writeln!(r, "            _ => None,");
                 let _ = writeln!(r, "        }}");
@@ -658,6 +783,7 @@ impl VariableTable {
             ("Inputs", Causality::Input),
             ("Outputs", Causality::Output),
             ("Parameters", Causality::Parameter),
+            ("States and derivatives (locals)", Causality::Local),
         ] {
             let _ = writeln!(h, "<h3>{title}</h3>");
             let _ = writeln!(

@@ -3,10 +3,13 @@
 //! instance state is this one plain struct, so saving or restoring an FMU
 //! state is a copy.
 
+mod me;
+pub use me::{EventUpdate, NOMINALS};
+
 use crate::model::{self, Model, Modes, ENERGY_SCALE, NE, NQ, NX, STATE_SCALE};
 use crate::solver::{Integrator, SolverError, Vector};
 use crate::variables::{
-    variable, Causality, Inputs, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
+    variable, Causality, Inputs, Locals, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
 };
 
 /// The tightest and loosest tolerances the integrator accepts.
@@ -62,10 +65,10 @@ pub struct StepFailure {
 pub struct Simulation {
     pub model: Model,
     /// Inputs as last set; they reach the model at the next step or output read.
-    pending: Inputs,
+    pub(crate) pending: Inputs,
     /// An input was set since they last reached the model (saves comparing
     /// all inputs on every step).
-    inputs_touched: bool,
+    pub(crate) inputs_touched: bool,
     pub start_time: f64,
     pub stop_time: Option<f64>,
     pub tolerance: f64,
@@ -80,6 +83,9 @@ pub struct Simulation {
     sampled: bool,
     pub integrator: Integrator<NX, NQ, Modes>,
     pub initialized: bool,
+    /// Model Exchange: the importer integrates; modes switch only in event
+    /// mode, and x, q, modes are set by the importer, never sampled.
+    pub model_exchange: bool,
     pub events: EventRecord,
 }
 
@@ -106,6 +112,7 @@ impl Simulation {
             sampled: true,
             integrator: Self::integrator_for(tol, 0.0),
             initialized: false,
+            model_exchange: false,
             events: EventRecord::default(),
         };
         s.prepare_initial_state();
@@ -209,12 +216,23 @@ impl Simulation {
     /// New inputs take effect at the communication time: the integrator
     /// restarts there from the sampled state, dropping what it computed
     /// ahead under the old inputs.
-    fn sync_inputs(&mut self) {
+    pub(crate) fn sync_inputs(&mut self) {
         if !std::mem::take(&mut self.inputs_touched) || self.pending == self.model.inputs {
             return;
         }
         if !self.initialized {
             self.prepare_initial_state();
+            return;
+        }
+        if self.model_exchange {
+            // Continuous inputs act at once; the discrete ones (pump
+            // commands) and the modes change in event mode only.
+            let mut now = self.model.inputs.clone();
+            now.pump_speed = self.pending.pump_speed;
+            now.valve_opening = self.pending.valve_opening;
+            now.load_torque = self.pending.load_torque;
+            self.inputs_touched = now != self.pending;
+            self.model.set_inputs(self.time, &now);
             return;
         }
         self.restart_here();
@@ -233,6 +251,17 @@ impl Simulation {
         self.sample_now();
         self.model.modes = self.modes;
         self.integrator.reset(self.time, self.x, self.q, self.modes);
+    }
+
+    /// The locals (state derivatives) at the communication time.
+    pub fn locals(&mut self) -> Locals {
+        self.sync_inputs();
+        self.sample_now();
+        let ahead = self.model.modes;
+        self.model.modes = self.modes;
+        let l = self.model.locals(self.time, &self.x);
+        self.model.modes = ahead;
+        l
     }
 
     pub fn outputs(&mut self) -> Outputs {
@@ -258,6 +287,7 @@ impl Simulation {
             Causality::Parameter => self.model.params.real(vr),
             Causality::Input => self.pending.real(vr),
             Causality::Output => self.outputs().real(vr),
+            Causality::Local => self.locals().real(vr),
         }
     }
 
@@ -267,6 +297,7 @@ impl Simulation {
             Causality::Parameter => self.model.params.boolean(vr),
             Causality::Input => self.pending.boolean(vr),
             Causality::Output => self.outputs().boolean(vr),
+            Causality::Local => self.locals().boolean(vr),
         }
     }
 
@@ -274,6 +305,7 @@ impl Simulation {
     /// outputs are evaluated once for the whole list.
     pub fn get_reals(&mut self, vrs: &[u32], out: &mut [f64]) -> Result<(), String> {
         let mut outputs: Option<Outputs> = None;
+        let mut locals: Option<Locals> = None;
         for (slot, &vr) in out.iter_mut().zip(vrs) {
             let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
             if v.var_type != VarType::Real {
@@ -286,6 +318,7 @@ impl Simulation {
                 Causality::Parameter => self.model.params.real(vr),
                 Causality::Input => self.pending.real(vr),
                 Causality::Output => outputs.get_or_insert_with(|| self.outputs()).real(vr),
+                Causality::Local => locals.get_or_insert_with(|| self.locals()).real(vr),
             }
             .ok_or_else(|| format!("{} has no Real value", v.name))?;
         }
@@ -344,7 +377,12 @@ impl Simulation {
         let below = value < v.min || (v.positive && value <= v.min);
         let above = value > v.max;
         match v.causality {
-            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Output | Causality::Local => {
+                return Err(format!(
+                    "{} is calculated by the FMU and cannot be set",
+                    v.name
+                ))
+            }
             Causality::Parameter if below || above => {
                 let bound = if v.positive {
                     format!("> {}", v.min)
@@ -390,6 +428,7 @@ impl Simulation {
             Causality::Parameter => self.model.params.integer(vr),
             Causality::Input => self.pending.integer(vr),
             Causality::Output => self.outputs().integer(vr),
+            Causality::Local => self.locals().integer(vr),
         }
     }
 
@@ -415,7 +454,12 @@ impl Simulation {
             ));
         }
         let slot = match v.causality {
-            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Output | Causality::Local => {
+                return Err(format!(
+                    "{} is calculated by the FMU and cannot be set",
+                    v.name
+                ))
+            }
             Causality::Parameter => self.model.params.integer_mut(vr),
             Causality::Input => self.pending.integer_mut(vr),
         };
@@ -537,7 +581,12 @@ impl Simulation {
             ));
         }
         let slot = match v.causality {
-            Causality::Output => return Err(format!("{} is an output and cannot be set", v.name)),
+            Causality::Output | Causality::Local => {
+                return Err(format!(
+                    "{} is calculated by the FMU and cannot be set",
+                    v.name
+                ))
+            }
             Causality::Parameter => self.model.params.boolean_mut(vr),
             Causality::Input => self.pending.boolean_mut(vr),
         };

@@ -1,0 +1,268 @@
+"""The same FMU as Model Exchange: fmpy's CVode integrates it through the
+core scenarios; the ME state machine; analytic directional derivatives in
+both interfaces against finite differences."""
+
+import ctypes
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import FMU2Model, fmi2Error
+
+import harness
+from test_fmi_calls import STARTUP, status_of
+from test_reference import OUTPUTS, deviation
+
+STATES = ["pump_pressure", "motor_pressure", "motor_speed", "relief_lag_flow", "E_pump", "E_load",
+          "E_relief", "E_valve", "E_leakage", "E_friction", "E_makeup"]
+REAL_INPUTS = ["pump_speed", "valve_opening", "load_torque"]
+
+_me = {}
+NS = len(STATES)
+
+
+def _arr(values=None, n=NS):
+    a = (ctypes.c_double * n)()
+    if values is not None:
+        for i, v in enumerate(values):
+            a[i] = v
+    return a
+
+
+def get_states(f):
+    a = _arr()
+    f.getContinuousStates(a, NS)
+    return np.array(list(a))
+
+
+def set_states(f, x):
+    f.setContinuousStates(_arr(x, len(x)), len(x))
+
+
+def get_derivatives(f):
+    a = _arr()
+    f.getDerivatives(a, NS)
+    return np.array(list(a))
+
+
+def get_nominals(f):
+    a = _arr()
+    f.getNominalsOfContinuousStates(a, NS)
+    return np.array(list(a))
+
+
+def me_run(name):
+    if name not in _me:
+        _me[name] = harness.simulate_me(harness.scenario(name), OUTPUTS)
+    return _me[name]
+
+
+@pytest.mark.parametrize("name", harness.scenario_names())
+def test_cvode_on_the_model_exchange_fmu_matches_the_reference(name):
+    ref = harness.load_reference(name)
+    res = me_run(name)
+    bad = [f"{o}: {d:.2e} of range at t = {ref['time'][k]:.3f} s"
+           for o in OUTPUTS for d, k in [deviation(res, ref, o)] if d > 1e-4]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("name", ["startup", "idle_restart", "load_steps"])
+def test_model_exchange_and_co_simulation_agree(name):
+    me = me_run(name)
+    cs = harness.simulate(harness.scenario(name), OUTPUTS)
+    bad = [f"{o}: {d:.2e}" for o in OUTPUTS for d, _ in [deviation(me, cs, o)] if d > 1e-4]
+    assert not bad, "\n".join(bad)
+
+
+class ME:
+    """An FMU2Model instance driven by hand."""
+
+    def __init__(self):
+        inst = harness.Instance.__new__(harness.Instance)
+        base = harness.Instance(name="probe")
+        self.md, self.vars = base.md, base.vars
+        base.free()
+        self.log = harness.Log()
+        name = harness.unique("me")
+        self._cb = harness.callbacks(self.log, name)
+        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=base.unzipdir,
+                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._cb)
+        del inst
+
+    def vr(self, n):
+        return self.vars[n].valueReference
+
+
+def started_me():
+    m = ME()
+    f = m.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([m.vr("pump_speed")], [STARTUP["inputs"]["pump_speed"]])
+    f.exitInitializationMode()
+    f.newDiscreteStates()
+    f.enterContinuousTimeMode()
+    return m
+
+
+def test_model_exchange_state_machine():
+    m = ME()
+    f = m.fmu
+    x = np.zeros(NS)
+    assert status_of(lambda: get_derivatives(f)) == fmi2Error
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    # Event mode: no continuous states may be set, no doStep.
+    assert status_of(lambda: set_states(f, x)) == fmi2Error
+    assert "not allowed in state EventMode" in m.log.text()
+    do_step = f.dll.fmi2DoStep
+    do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    do_step.restype = ctypes.c_int
+    assert do_step(f.component, 0.0, 1e-3, 1) == fmi2Error
+    f.newDiscreteStates()
+    f.enterContinuousTimeMode()
+    assert status_of(lambda: f.newDiscreteStates()) == fmi2Error
+    assert status_of(lambda: f.enterContinuousTimeMode()) == fmi2Error
+    # Wrong sizes and non-finite states are refused; the states are kept.
+    before = get_states(f)
+    assert status_of(lambda: set_states(f, x[:3])) == fmi2Error
+    bad = before.copy()
+    bad[2] = np.nan
+    assert status_of(lambda: set_states(f, bad)) == fmi2Error
+    assert "not finite" in m.log.text()
+    assert list(get_states(f)) == list(before)
+    assert all(n > 0 for n in get_nominals(f))
+    f.terminate()
+    f.freeInstance()
+
+
+def test_model_exchange_calls_are_refused_by_a_co_simulation_instance():
+    inst = harness.Instance()
+    f = inst.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    x = _arr()
+    get_der = f.dll.fmi2GetDerivatives
+    get_der.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t]
+    set_time = f.dll.fmi2SetTime
+    set_time.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    assert get_der(f.component, x, NS) == fmi2Error
+    assert set_time(f.component, 0.1) == fmi2Error
+    assert "not allowed in state StepComplete" in inst.log.text()
+    inst.free()
+
+
+def test_a_stuck_shaft_breaks_away_in_event_mode():
+    m = started_me()
+    f = m.fmu
+    x = get_states(f)
+    assert x[2] == 0.0
+    # Push the motor line above M/q_s = 126 bar: the stiction indicator flips.
+    x[1] = 130e5
+    set_states(f, x)
+    assert get_derivatives(f)[2] == 0.0  # still stuck until the event
+    f.enterEventMode()
+    f.newDiscreteStates()
+    f.enterContinuousTimeMode()
+    assert get_derivatives(f)[2] > 0.0
+    f.terminate()
+    f.freeInstance()
+
+
+def fd_check(get, set_known, knowns, unknowns, analytic, x0, scale):
+    """Central finite differences of `get` against the analytic values."""
+    worst = 0.0
+    for j, k in enumerate(knowns):
+        h = 1e-6 * scale[j]
+        set_known(j, x0[j] + h)
+        up = np.array(get())
+        set_known(j, x0[j] - h)
+        dn = np.array(get())
+        set_known(j, x0[j])
+        fd = (up - dn) / (2 * h)
+        an = np.array(analytic(k))
+        err = np.abs(fd - an) / np.maximum(np.abs(an), np.abs(fd).max() * 1e-6 + 1e-300)
+        worst = max(worst, float(np.max(np.where(np.abs(fd - an) < 1e-9 * (1 + np.abs(an)), 0, err))))
+    return worst
+
+
+def test_directional_derivatives_model_exchange():
+    m = started_me()
+    f = m.fmu
+    # A state in the middle of the start-up transient, away from switchings.
+    x0 = np.array([2.1e7, 2.05e7, 80.0, 5e-5, 300.0, 100.0, 10.0, 20.0, 40.0, 5.0, 0.0])
+    f.setTime(0.02)
+    set_states(f, x0)
+    ders = [d.variable.valueReference for d in m.md.derivatives]
+    outs = [m.vr(o) for o in OUTPUTS]
+    state_vrs = [m.vr(s) for s in STATES]
+
+    def set_state(j, v):
+        x = x0.copy()
+        x[j] = v
+        set_states(f, x)
+
+    def get():
+        return list(get_derivatives(f)) + list(f.getReal(outs))
+
+    def analytic(k):
+        return f.getDirectionalDerivative(ders + outs, [k], [1.0])
+
+    scale = np.maximum(np.abs(x0), [1e5, 1e5, 1.0, 1e-6] + [1.0] * 7)
+    assert fd_check(get, set_state, state_vrs, None, analytic, x0, scale) < 1e-5
+    # And by the Real inputs.
+    u0 = np.array(f.getReal([m.vr(u) for u in REAL_INPUTS]))
+    u0[1] = 0.8  # inside the valve opening's range, away from the clamp
+
+    def set_input(j, v):
+        u = u0.copy()
+        u[j] = v
+        f.setReal([m.vr(n) for n in REAL_INPUTS], list(u))
+
+    set_input(0, u0[0])
+    assert fd_check(get, set_input, [m.vr(u) for u in REAL_INPUTS], None, analytic, u0, np.abs(u0)) < 1e-5
+    f.terminate()
+    f.freeInstance()
+
+
+def test_directional_derivatives_co_simulation():
+    inst = harness.Instance()
+    f = inst.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    inst.set(STARTUP["inputs"])
+    inst.set({"valve_opening": 0.7})
+    f.exitInitializationMode()
+    for k in range(40):
+        f.doStep(k * 1e-3, 1e-3)
+    outs = [inst.vr(o) for o in ["valve_flow", "pump_flow", "pump_torque"]]
+    u0 = np.array(inst.get(REAL_INPUTS))
+
+    def set_input(j, v):
+        u = u0.copy()
+        u[j] = v
+        f.setReal([inst.vr(n) for n in REAL_INPUTS], list(u))
+
+    def get():
+        return f.getReal(outs)
+
+    def analytic(k):
+        return f.getDirectionalDerivative(outs, [k], [1.0])
+
+    # Outputs with direct feedthrough, by the inputs at the current point.
+    assert fd_check(get, set_input, [inst.vr(u) for u in REAL_INPUTS], None, analytic, u0, np.abs(u0)) < 1e-5
+    assert analytic(inst.vr("valve_opening"))[0] > 0
+    inst.free()
+
+
+def test_energy_balance_closes_in_model_exchange():
+    # Here the importer's integrator sets the accuracy: CVode at rtol 1e-8
+    # holds the energies to its absolute tolerance, rtol times their
+    # nominal (1e4 J), so the balance closes to about 1e-5, not 1e-6.
+    res = me_run("idle_restart")
+    supplied = res["E_pump"] + res["E_makeup"]
+    spent = sum(res[n] for n in ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"])
+    spent = spent + res["E_stored"] - res["E_stored"][0]
+    assert np.max(np.abs(supplied - spent) / np.maximum(res["E_pump"], 1.0)) < 1e-5
