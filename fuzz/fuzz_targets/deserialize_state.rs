@@ -11,7 +11,8 @@ use libfuzzer_sys::fuzz_target;
 fn accepted(blob: &[u8]) {
     if let Ok(snap) = deserialize(blob) {
         check(&snap).expect("an accepted state passes its checks");
-        let again = deserialize(&serialize(&snap).unwrap()).expect("a re-serialized state is accepted");
+        let again =
+            deserialize(&serialize(&snap).unwrap()).expect("a re-serialized state is accepted");
         assert_eq!(again, snap);
     }
 }

@@ -17,7 +17,14 @@ extern "C" {
         v: fmi2Boolean,
         l: fmi2Boolean,
     ) -> fmi2Component;
-    fn fmi2SetupExperiment(c: fmi2Component, td: fmi2Boolean, t: f64, s: f64, sd: fmi2Boolean, st: f64) -> fmi2Status;
+    fn fmi2SetupExperiment(
+        c: fmi2Component,
+        td: fmi2Boolean,
+        t: f64,
+        s: f64,
+        sd: fmi2Boolean,
+        st: f64,
+    ) -> fmi2Status;
     fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
     fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
     fn fmi2Terminate(c: fmi2Component) -> fmi2Status;
@@ -27,17 +34,60 @@ extern "C" {
     fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
     fn fmi2SetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status;
     fn fmi2GetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status;
-    fn fmi2SetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *const fmi2Boolean) -> fmi2Status;
-    fn fmi2GetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *mut fmi2Boolean) -> fmi2Status;
+    fn fmi2SetBoolean(
+        c: fmi2Component,
+        vr: *const u32,
+        n: usize,
+        v: *const fmi2Boolean,
+    ) -> fmi2Status;
+    fn fmi2GetBoolean(
+        c: fmi2Component,
+        vr: *const u32,
+        n: usize,
+        v: *mut fmi2Boolean,
+    ) -> fmi2Status;
     fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
     fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status;
     fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
     fn fmi2SerializedFMUstateSize(c: fmi2Component, s: fmi2FMUstate, n: *mut usize) -> fmi2Status;
-    fn fmi2SerializeFMUstate(c: fmi2Component, s: fmi2FMUstate, b: *mut fmi2Byte, n: usize) -> fmi2Status;
-    fn fmi2DeSerializeFMUstate(c: fmi2Component, b: *const fmi2Byte, n: usize, s: *mut fmi2FMUstate) -> fmi2Status;
+    fn fmi2SerializeFMUstate(
+        c: fmi2Component,
+        s: fmi2FMUstate,
+        b: *mut fmi2Byte,
+        n: usize,
+    ) -> fmi2Status;
+    fn fmi2DeSerializeFMUstate(
+        c: fmi2Component,
+        b: *const fmi2Byte,
+        n: usize,
+        s: *mut fmi2FMUstate,
+    ) -> fmi2Status;
     fn fmi2GetRealStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut f64) -> fmi2Status;
     fn fmi2GetStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut fmi2Status) -> fmi2Status;
     fn fmi2FreeInstance(c: fmi2Component);
+    fn fmi2SetTime(c: fmi2Component, t: f64) -> fmi2Status;
+    fn fmi2SetContinuousStates(c: fmi2Component, x: *const f64, n: usize) -> fmi2Status;
+    fn fmi2GetContinuousStates(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
+    fn fmi2GetDerivatives(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
+    fn fmi2GetEventIndicators(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
+    fn fmi2EnterEventMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2NewDiscreteStates(c: fmi2Component, info: *mut [u8; 48]) -> fmi2Status;
+    fn fmi2EnterContinuousTimeMode(c: fmi2Component) -> fmi2Status;
+    fn fmi2CompletedIntegratorStep(
+        c: fmi2Component,
+        n: fmi2Boolean,
+        e: *mut fmi2Boolean,
+        t: *mut fmi2Boolean,
+    ) -> fmi2Status;
+    fn fmi2GetDirectionalDerivative(
+        c: fmi2Component,
+        u: *const u32,
+        nu: usize,
+        k: *const u32,
+        nk: usize,
+        dk: *const f64,
+        du: *mut f64,
+    ) -> fmi2Status;
 }
 
 struct Bytes<'a>(&'a [u8]);
@@ -74,7 +124,23 @@ fuzz_target!(|data: &[u8]| {
         componentEnvironment: std::ptr::null_mut(),
     };
     let guid = std::ffi::CString::new(GUID).unwrap();
-    let c = unsafe { fmi2Instantiate(c"f".as_ptr(), fmi2CoSimulation, guid.as_ptr(), c"".as_ptr(), &callbacks, 0, 0) };
+    // The first byte picks the interface.
+    let kind = if d.u8().unwrap_or(0) & 1 == 0 {
+        fmi2CoSimulation
+    } else {
+        fmi2ModelExchange
+    };
+    let c = unsafe {
+        fmi2Instantiate(
+            c"f".as_ptr(),
+            kind,
+            guid.as_ptr(),
+            c"".as_ptr(),
+            &callbacks,
+            0,
+            0,
+        )
+    };
     assert!(!c.is_null());
     let mut states: Vec<fmi2FMUstate> = Vec::new();
     let mut time = 0.0f64;
@@ -91,17 +157,23 @@ fuzz_target!(|data: &[u8]| {
                     b as u32 * 1000
                 }
             };
-            match op % 16 {
+            match op % 22 {
                 0 => {
-                    let (Some(b), Some(v)) = (d.u8(), d.f64()) else { break };
+                    let (Some(b), Some(v)) = (d.u8(), d.f64()) else {
+                        break;
+                    };
                     fmi2SetReal(c, &pick_vr(b), 1, &v);
                 }
                 1 => {
-                    let (Some(b), Some(v)) = (d.u8(), d.u8()) else { break };
+                    let (Some(b), Some(v)) = (d.u8(), d.u8()) else {
+                        break;
+                    };
                     fmi2SetBoolean(c, &pick_vr(b), 1, &(v as i32 % 3));
                 }
                 2 => {
-                    let (Some(b), Some(v)) = (d.u8(), d.f64()) else { break };
+                    let (Some(b), Some(v)) = (d.u8(), d.f64()) else {
+                        break;
+                    };
                     let r = pick_vr(b);
                     let mut v = if v.is_finite() { v as i32 } else { -1 };
                     if r == vr::MAX_INTERNAL_STEPS {
@@ -112,7 +184,10 @@ fuzz_target!(|data: &[u8]| {
                 3 => {
                     let mut v = vec![0.0; outputs.len()];
                     if fmi2GetReal(c, outputs.as_ptr(), outputs.len(), v.as_mut_ptr()) == fmi2OK {
-                        assert!(v.iter().all(|x| x.is_finite()), "fmi2OK with a non-finite output: {v:?}");
+                        assert!(
+                            v.iter().all(|x| x.is_finite()),
+                            "fmi2OK with a non-finite output: {v:?}"
+                        );
                     }
                     let mut b = 0;
                     fmi2GetBoolean(c, &vr::PUMP1_ON, 1, &mut b);
@@ -120,9 +195,15 @@ fuzz_target!(|data: &[u8]| {
                     fmi2GetInteger(c, &vr::MAX_INTERNAL_STEPS, 1, &mut i);
                 }
                 4 => {
-                    let (Some(sel), Some(h)) = (d.u8(), d.f64()) else { break };
+                    let (Some(sel), Some(h)) = (d.u8(), d.f64()) else {
+                        break;
+                    };
                     let t = if sel % 8 == 0 { h } else { time };
-                    let h = if h.abs() > 5.0 && h.is_finite() { h % 5.0 } else { h };
+                    let h = if h.abs() > 5.0 && h.is_finite() {
+                        h % 5.0
+                    } else {
+                        h
+                    };
                     if fmi2DoStep(c, t, h, 1) == fmi2OK {
                         time = t + h;
                     }
@@ -142,8 +223,12 @@ fuzz_target!(|data: &[u8]| {
                     }
                 }
                 9 => {
-                    let (Some(b), Some(tol), Some(t0)) = (d.u8(), d.f64(), d.f64()) else { break };
-                    if fmi2SetupExperiment(c, (b & 1) as i32, tol, t0, 0, 0.0) == fmi2OK && t0.is_finite() {
+                    let (Some(b), Some(tol), Some(t0)) = (d.u8(), d.f64(), d.f64()) else {
+                        break;
+                    };
+                    if fmi2SetupExperiment(c, (b & 1) as i32, tol, t0, 0, 0.0) == fmi2OK
+                        && t0.is_finite()
+                    {
                         time = t0;
                     }
                 }
@@ -155,7 +240,10 @@ fuzz_target!(|data: &[u8]| {
                 }
                 11 => {
                     let Some(b) = d.u8() else { break };
-                    let s = states.get(b as usize % (states.len() + 1)).copied().unwrap_or(b as usize as fmi2FMUstate);
+                    let s = states
+                        .get(b as usize % (states.len() + 1))
+                        .copied()
+                        .unwrap_or(b as usize as fmi2FMUstate);
                     if fmi2SetFMUstate(c, s) == fmi2OK {
                         let mut t = 0.0;
                         if fmi2GetRealStatus(c, fmi2LastSuccessfulTime, &mut t) == fmi2OK {
@@ -171,13 +259,19 @@ fuzz_target!(|data: &[u8]| {
                     }
                 }
                 13 => {
-                    let (Some(b), Some(cut), Some(flip)) = (d.u8(), d.u8(), d.u8()) else { break };
+                    let (Some(b), Some(cut), Some(flip)) = (d.u8(), d.u8(), d.u8()) else {
+                        break;
+                    };
                     if let Some(&s) = states.get(b as usize % states.len().max(1)) {
                         let mut n = 0usize;
                         if fmi2SerializedFMUstateSize(c, s, &mut n) == fmi2OK {
                             let mut buf = vec![0i8; n];
                             fmi2SerializeFMUstate(c, s, buf.as_mut_ptr(), n);
-                            let len = if cut < 200 { n } else { n * (cut as usize - 200) / 56 };
+                            let len = if cut < 200 {
+                                n
+                            } else {
+                                n * (cut as usize - 200) / 56
+                            };
                             if flip > 128 && len > 0 {
                                 buf[flip as usize % len] ^= 1 << (flip % 8);
                             }
@@ -193,6 +287,54 @@ fuzz_target!(|data: &[u8]| {
                     fmi2GetStatus(c, fmi2DoStepStatus, &mut st);
                     let mut t = 0.0;
                     fmi2GetRealStatus(c, fmi2LastSuccessfulTime, &mut t);
+                }
+                16 => {
+                    let Some(t) = d.f64() else { break };
+                    fmi2SetTime(c, t);
+                }
+                17 => {
+                    let mut x = [0.0; 11];
+                    if fmi2GetContinuousStates(c, x.as_mut_ptr(), 11) == fmi2OK {
+                        assert!(x.iter().all(|v| v.is_finite()));
+                    }
+                    let (Some(i), Some(v)) = (d.u8(), d.f64()) else {
+                        break;
+                    };
+                    x[i as usize % 11] += v;
+                    let n = if i > 240 { 5 } else { 11 };
+                    fmi2SetContinuousStates(c, x.as_ptr(), n);
+                }
+                18 => {
+                    let mut dx = [0.0; 11];
+                    if fmi2GetDerivatives(c, dx.as_mut_ptr(), 11) == fmi2OK {
+                        assert!(
+                            dx.iter().all(|v| v.is_finite()),
+                            "fmi2OK with a non-finite derivative"
+                        );
+                    }
+                    let mut z = [0.0; 4];
+                    fmi2GetEventIndicators(c, z.as_mut_ptr(), 4);
+                }
+                19 => {
+                    let mut info = [0u8; 48];
+                    fmi2EnterEventMode(c);
+                    fmi2NewDiscreteStates(c, &mut info);
+                    fmi2EnterContinuousTimeMode(c);
+                    let (mut e, mut t) = (0, 0);
+                    fmi2CompletedIntegratorStep(c, 1, &mut e, &mut t);
+                }
+                20 => {
+                    let (Some(a), Some(b), Some(s)) = (d.u8(), d.u8(), d.f64()) else {
+                        break;
+                    };
+                    let (u, k) = (pick_vr(a), pick_vr(b));
+                    let mut out = 0.0;
+                    if fmi2GetDirectionalDerivative(c, &u, 1, &k, 1, &s, &mut out) == fmi2OK {
+                        assert!(
+                            out.is_finite(),
+                            "fmi2OK with a non-finite directional derivative"
+                        );
+                    }
                 }
                 _ => {
                     // A burst of ordinary steps.

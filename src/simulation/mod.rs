@@ -519,6 +519,9 @@ impl Simulation {
         now.sample_now();
         let (x, modes) = (now.x, now.modes);
         all_finite("the state", x.as_slice())?;
+        // The cached state too, sampled or not: nothing non-finite is kept.
+        all_finite("the cached state", self.x.as_slice())?;
+        all_finite("the cached energy integrals", self.q.as_slice())?;
         all_finite("the energy integrals", now.q.as_slice())?;
         all_finite(
             "the clock",
