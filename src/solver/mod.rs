@@ -292,23 +292,32 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         self.rejected_last = false;
     }
 
-    fn error_norm(
+    /// Reciprocal error weights 1 / (atol + rtol max(|y0|, |y1|)) of a step.
+    fn weights(
         &self,
         x0: &Vector<N>,
         x1: &Vector<N>,
-        ex: &Vector<N>,
         q0: &Vector<Q>,
         q1: &Vector<Q>,
-        eq: &Vector<Q>,
-    ) -> f64 {
+    ) -> (Vector<N>, Vector<Q>) {
+        let mut wx = Vector::<N>::zeros();
+        for i in 0..N {
+            wx[i] = 1.0 / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()));
+        }
+        let mut wq = Vector::<Q>::zeros();
+        for i in 0..Q {
+            wq[i] = 1.0 / (self.atol_q[i] + self.rtol * q0[i].abs().max(q1[i].abs()));
+        }
+        (wx, wq)
+    }
+
+    fn error_norm(w: &(Vector<N>, Vector<Q>), ex: &Vector<N>, eq: &Vector<Q>) -> f64 {
         let mut s = 0.0;
         for i in 0..N {
-            let sk = self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs());
-            s += (ex[i] / sk).powi(2);
+            s += (ex[i] * w.0[i]).powi(2);
         }
         for i in 0..Q {
-            let sk = self.atol_q[i] + self.rtol * q0[i].abs().max(q1[i].abs());
-            s += (eq[i] / sk).powi(2);
+            s += (eq[i] * w.1[i]).powi(2);
         }
         (s / (N + Q) as f64).sqrt()
     }
@@ -425,11 +434,9 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let mid_q = r.dense.q_at(&q0, &r.q, 0.5);
                 let herm_x = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
                 let herm_q = (q0 + r.q) * 0.5 + (f0q - f1q) * (h / 8.0);
-                let err_dense =
-                    self.error_norm(&x0, &r.x, &(mid_x - herm_x), &q0, &r.q, &(mid_q - herm_q));
-                let err = self
-                    .error_norm(&x0, &r.x, &r.err_x, &q0, &r.q, &r.err_q)
-                    .max(err_dense);
+                let w = self.weights(&x0, &r.x, &q0, &r.q);
+                let err_dense = Self::error_norm(&w, &(mid_x - herm_x), &(mid_q - herm_q));
+                let err = Self::error_norm(&w, &r.err_x, &r.err_q).max(err_dense);
                 (self.fx, self.fq) = (f1x, f1q);
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let fac = if err.is_finite() {

@@ -212,6 +212,8 @@ fn mul<const Q: usize, const N: usize>(a: &SMatrix<f64, Q, N>, x: &Vector<N>) ->
 struct Lu<const N: usize> {
     lu: SMatrix<f64, N, N>,
     perm: [usize; N],
+    /// Reciprocals of the pivots: six solves a step multiply instead of divide.
+    inv_diag: [f64; N],
 }
 
 impl<const N: usize> Lu<N> {
@@ -243,7 +245,15 @@ impl<const N: usize> Lu<N> {
                 }
             }
         }
-        Some(Lu { lu: a, perm })
+        let mut inv_diag = [0.0; N];
+        for (k, d) in inv_diag.iter_mut().enumerate() {
+            *d = 1.0 / a[(k, k)];
+        }
+        Some(Lu {
+            lu: a,
+            perm,
+            inv_diag,
+        })
     }
 
     fn solve(&self, b: Vector<N>) -> Vector<N> {
@@ -260,7 +270,7 @@ impl<const N: usize> Lu<N> {
             for j in i + 1..N {
                 s -= self.lu[(i, j)] * y[j];
             }
-            y[i] = s / self.lu[(i, i)];
+            y[i] = s * self.inv_diag[i];
         }
         y
     }
