@@ -2,64 +2,17 @@
 //! refuse bad calls / free, in cycles, through the C functions. Run under
 //! valgrind memcheck by `cargo xtask test`: any leak fails it.
 
+use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
 use dht::variables::{vr, GUID};
 use std::ffi::c_void;
-
-extern "C" {
-    fn fmi2Instantiate(
-        n: fmi2String,
-        t: fmi2Type,
-        g: fmi2String,
-        r: fmi2String,
-        f: *const fmi2CallbackFunctions,
-        v: fmi2Boolean,
-        l: fmi2Boolean,
-    ) -> fmi2Component;
-    fn fmi2SetupExperiment(
-        c: fmi2Component,
-        td: fmi2Boolean,
-        t: f64,
-        s: f64,
-        sd: fmi2Boolean,
-        st: f64,
-    ) -> fmi2Status;
-    fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2DoStep(c: fmi2Component, t: f64, h: f64, n: fmi2Boolean) -> fmi2Status;
-    fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
-    fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
-    fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status;
-    fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
-    fn fmi2SerializedFMUstateSize(c: fmi2Component, s: fmi2FMUstate, n: *mut usize) -> fmi2Status;
-    fn fmi2SerializeFMUstate(
-        c: fmi2Component,
-        s: fmi2FMUstate,
-        b: *mut fmi2Byte,
-        n: usize,
-    ) -> fmi2Status;
-    fn fmi2DeSerializeFMUstate(
-        c: fmi2Component,
-        b: *const fmi2Byte,
-        n: usize,
-        s: *mut fmi2FMUstate,
-    ) -> fmi2Status;
-    fn fmi2Reset(c: fmi2Component) -> fmi2Status;
-    fn fmi2FreeInstance(c: fmi2Component);
-}
 
 fn main() {
     let cycles: usize = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
-    let callbacks = fmi2CallbackFunctions {
-        logger: None,
-        allocateMemory: None,
-        freeMemory: None,
-        stepFinished: None,
-        componentEnvironment: std::ptr::null_mut(),
-    };
+    let callbacks = fmi2CallbackFunctions::NONE;
     let guid = std::ffi::CString::new(GUID).unwrap();
     for cycle in 0..cycles {
         unsafe {

@@ -2,6 +2,7 @@
 //! counting global allocator watches a whole start-up driven through the C
 //! functions, with input changes and switching events.
 
+use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
 use dht::variables::{vr, GUID};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -27,47 +28,9 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
-extern "C" {
-    fn fmi2Instantiate(
-        n: fmi2String,
-        t: fmi2Type,
-        g: fmi2String,
-        r: fmi2String,
-        f: *const fmi2CallbackFunctions,
-        v: fmi2Boolean,
-        l: fmi2Boolean,
-    ) -> fmi2Component;
-    fn fmi2SetupExperiment(
-        c: fmi2Component,
-        td: fmi2Boolean,
-        t: f64,
-        s: f64,
-        sd: fmi2Boolean,
-        st: f64,
-    ) -> fmi2Status;
-    fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2DoStep(c: fmi2Component, t: f64, h: f64, n: fmi2Boolean) -> fmi2Status;
-    fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status;
-    fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
-    fn fmi2SetBoolean(
-        c: fmi2Component,
-        vr: *const u32,
-        n: usize,
-        v: *const fmi2Boolean,
-    ) -> fmi2Status;
-    fn fmi2FreeInstance(c: fmi2Component);
-}
-
 #[test]
 fn a_simulation_allocates_nothing_per_step() {
-    let callbacks = fmi2CallbackFunctions {
-        logger: None,
-        allocateMemory: None,
-        freeMemory: None,
-        stepFinished: None,
-        componentEnvironment: std::ptr::null_mut(),
-    };
+    let callbacks = fmi2CallbackFunctions::NONE;
     let guid = std::ffi::CString::new(GUID).unwrap();
     unsafe {
         let c = fmi2Instantiate(

@@ -3,92 +3,11 @@
 //! panic the FMU would catch), and no call may return fmi2OK with a NaN.
 #![no_main]
 
+use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
 use dht::variables::{vr, GUID, VARIABLES};
 use libfuzzer_sys::fuzz_target;
 
-extern "C" {
-    fn fmi2Instantiate(
-        n: fmi2String,
-        t: fmi2Type,
-        g: fmi2String,
-        r: fmi2String,
-        f: *const fmi2CallbackFunctions,
-        v: fmi2Boolean,
-        l: fmi2Boolean,
-    ) -> fmi2Component;
-    fn fmi2SetupExperiment(
-        c: fmi2Component,
-        td: fmi2Boolean,
-        t: f64,
-        s: f64,
-        sd: fmi2Boolean,
-        st: f64,
-    ) -> fmi2Status;
-    fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2Terminate(c: fmi2Component) -> fmi2Status;
-    fn fmi2Reset(c: fmi2Component) -> fmi2Status;
-    fn fmi2DoStep(c: fmi2Component, t: f64, h: f64, n: fmi2Boolean) -> fmi2Status;
-    fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status;
-    fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
-    fn fmi2SetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status;
-    fn fmi2GetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status;
-    fn fmi2SetBoolean(
-        c: fmi2Component,
-        vr: *const u32,
-        n: usize,
-        v: *const fmi2Boolean,
-    ) -> fmi2Status;
-    fn fmi2GetBoolean(
-        c: fmi2Component,
-        vr: *const u32,
-        n: usize,
-        v: *mut fmi2Boolean,
-    ) -> fmi2Status;
-    fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
-    fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status;
-    fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
-    fn fmi2SerializedFMUstateSize(c: fmi2Component, s: fmi2FMUstate, n: *mut usize) -> fmi2Status;
-    fn fmi2SerializeFMUstate(
-        c: fmi2Component,
-        s: fmi2FMUstate,
-        b: *mut fmi2Byte,
-        n: usize,
-    ) -> fmi2Status;
-    fn fmi2DeSerializeFMUstate(
-        c: fmi2Component,
-        b: *const fmi2Byte,
-        n: usize,
-        s: *mut fmi2FMUstate,
-    ) -> fmi2Status;
-    fn fmi2GetRealStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut f64) -> fmi2Status;
-    fn fmi2GetStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut fmi2Status) -> fmi2Status;
-    fn fmi2FreeInstance(c: fmi2Component);
-    fn fmi2SetTime(c: fmi2Component, t: f64) -> fmi2Status;
-    fn fmi2SetContinuousStates(c: fmi2Component, x: *const f64, n: usize) -> fmi2Status;
-    fn fmi2GetContinuousStates(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
-    fn fmi2GetDerivatives(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
-    fn fmi2GetEventIndicators(c: fmi2Component, x: *mut f64, n: usize) -> fmi2Status;
-    fn fmi2EnterEventMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2NewDiscreteStates(c: fmi2Component, info: *mut [u8; 48]) -> fmi2Status;
-    fn fmi2EnterContinuousTimeMode(c: fmi2Component) -> fmi2Status;
-    fn fmi2CompletedIntegratorStep(
-        c: fmi2Component,
-        n: fmi2Boolean,
-        e: *mut fmi2Boolean,
-        t: *mut fmi2Boolean,
-    ) -> fmi2Status;
-    fn fmi2GetDirectionalDerivative(
-        c: fmi2Component,
-        u: *const u32,
-        nu: usize,
-        k: *const u32,
-        nk: usize,
-        dk: *const f64,
-        du: *mut f64,
-    ) -> fmi2Status;
-}
 
 struct Bytes<'a>(&'a [u8]);
 impl Bytes<'_> {
@@ -116,13 +35,7 @@ impl Bytes<'_> {
 
 fuzz_target!(|data: &[u8]| {
     let mut d = Bytes(data);
-    let callbacks = fmi2CallbackFunctions {
-        logger: None,
-        allocateMemory: None,
-        freeMemory: None,
-        stepFinished: None,
-        componentEnvironment: std::ptr::null_mut(),
-    };
+    let callbacks = fmi2CallbackFunctions::NONE;
     let guid = std::ffi::CString::new(GUID).unwrap();
     // The first byte picks the interface.
     let kind = if d.u8().unwrap_or(0) & 1 == 0 {
@@ -316,7 +229,7 @@ fuzz_target!(|data: &[u8]| {
                     fmi2GetEventIndicators(c, z.as_mut_ptr(), 4);
                 }
                 19 => {
-                    let mut info = [0u8; 48];
+                    let mut info = fmi2EventInfo::default();
                     fmi2EnterEventMode(c);
                     fmi2NewDiscreteStates(c, &mut info);
                     fmi2EnterContinuousTimeMode(c);

@@ -775,13 +775,14 @@ pub unsafe extern "C" fn fmi2EnterEventMode(c: fmi2Component) -> fmi2Status {
 }
 
 #[repr(C)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct fmi2EventInfo {
-    newDiscreteStatesNeeded: fmi2Boolean,
-    terminateSimulation: fmi2Boolean,
-    nominalsOfContinuousStatesChanged: fmi2Boolean,
-    valuesOfContinuousStatesChanged: fmi2Boolean,
-    nextEventTimeDefined: fmi2Boolean,
-    nextEventTime: fmi2Real,
+    pub newDiscreteStatesNeeded: fmi2Boolean,
+    pub terminateSimulation: fmi2Boolean,
+    pub nominalsOfContinuousStatesChanged: fmi2Boolean,
+    pub valuesOfContinuousStatesChanged: fmi2Boolean,
+    pub nextEventTimeDefined: fmi2Boolean,
+    pub nextEventTime: fmi2Real,
 }
 
 #[no_mangle]

@@ -5,7 +5,9 @@
 
 #![allow(non_upper_case_globals)]
 
-mod exports;
+/// The exported C functions; public so that tests, examples and fuzz
+/// targets call the very functions an importer calls.
+pub mod exports;
 pub mod state;
 pub mod types;
 

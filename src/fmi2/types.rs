@@ -53,3 +53,14 @@ pub struct fmi2CallbackFunctions {
     pub stepFinished: Option<unsafe extern "C" fn(fmi2ComponentEnvironment, fmi2Status)>,
     pub componentEnvironment: fmi2ComponentEnvironment,
 }
+
+impl fmi2CallbackFunctions {
+    /// No logger, no memory functions: for callers that need none.
+    pub const NONE: Self = fmi2CallbackFunctions {
+        logger: None,
+        allocateMemory: None,
+        freeMemory: None,
+        stepFinished: None,
+        componentEnvironment: std::ptr::null_mut(),
+    };
+}

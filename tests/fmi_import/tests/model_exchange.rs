@@ -6,30 +6,11 @@ use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{Common, ModelExchange};
 use fmi::traits::FmiImport;
 use fmi::EventFlags;
-use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn fmu_path() -> PathBuf {
-    std::env::var_os("DHT_FMU")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join("fmu/DigitalHydrostaticTransmission.fmu"))
-}
+use fmi_import_check::{fmu_path, read_csv, root};
 
 fn reference_column(name: &str) -> (Vec<f64>, Vec<f64>) {
-    let text = std::fs::read_to_string(root().join("tests/reference/startup.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let c = header.iter().position(|h| *h == name).unwrap();
-    let (mut t, mut v) = (Vec::new(), Vec::new());
-    for l in lines.filter(|l| !l.is_empty()) {
-        let f: Vec<f64> = l.split(',').map(|s| s.parse().unwrap()).collect();
-        t.push(f[0]);
-        v.push(f[c]);
-    }
-    (t, v)
+    let mut r = read_csv(&root().join("tests/reference/startup.csv")).expect("reference trace");
+    (r.remove("time").unwrap(), r.remove(name).unwrap())
 }
 
 #[test]
