@@ -8,21 +8,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use toml::{Table, Value};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum VarType {
-    Real,
-    Integer,
-    Boolean,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Causality {
-    Parameter,
-    Input,
-    Output,
-    /// Computed, not connected (states and derivatives that are not outputs).
-    Local,
-}
+// Shared with the generated Rust, so both sides name the kinds alike.
+include!("kinds.rs");
 
 #[derive(Clone, Debug)]
 pub struct Variable {
@@ -121,23 +108,9 @@ fn req_f64(t: &Table, key: &str, ctx: &str) -> Result<f64, String> {
 
 /// The types of the generated variable table, emitted with it so that the
 /// library has no hand-written copy of them.
-const RUST_TYPES: &str = r#"
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum VarType {
-    Real,
-    Integer,
-    Boolean,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Causality {
-    Parameter,
-    Input,
-    Output,
-    /// States and derivatives that are not outputs.
-    Local,
-}
-
+const RUST_TYPES: &str = concat!(
+    include_str!("kinds.rs"),
+    r#"
 /// One row of the table, as the FMI layer needs it to check a call.
 #[derive(Clone, Copy, Debug)]
 pub struct Variable {
@@ -152,7 +125,8 @@ pub struct Variable {
     /// The value must be strictly above `min`.
     pub positive: bool,
 }
-"#;
+"#
+);
 
 /// 128-bit FNV-1a, enough to give every distinct interface its own GUID.
 fn fnv1a_128(data: &[u8]) -> u128 {
