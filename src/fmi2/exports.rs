@@ -588,6 +588,10 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate)
 pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
     guarded(c, "fmi2SetFMUstate", ANY, |inst| {
         match inst.state_ref(s as *mut Snapshot) {
+        Some(snap) if snap.sim.model_exchange != inst.sim.model_exchange => inst.fail(
+            fmi2Error,
+            "fmi2SetFMUstate: the state belongs to an instance of the other interface (Model Exchange / Co-Simulation); state unchanged",
+        ),
         Some(snap) => {
             let snap = snap.clone();
             inst.restore(&snap);

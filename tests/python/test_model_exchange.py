@@ -266,3 +266,26 @@ def test_energy_balance_closes_in_model_exchange():
     spent = sum(res[n] for n in ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"])
     spent = spent + res["E_stored"] - res["E_stored"][0]
     assert np.max(np.abs(supplied - spent) / np.maximum(res["E_pump"], 1.0)) < 1e-5
+
+
+def test_a_co_simulation_state_is_not_set_into_a_model_exchange_instance():
+    cs = harness.Instance(name="cs")
+    cs.fmu.setupExperiment(startTime=0.0)
+    cs.fmu.enterInitializationMode()
+    cs.fmu.exitInitializationMode()
+    cs.fmu.doStep(0.0, 1e-3)
+    blob = cs.fmu.serializeFMUstate(cs.fmu.getFMUstate())
+    m = started_me()
+    s = m.fmu.deSerializeFMUstate(blob)
+    before = get_states(m.fmu)
+    assert status_of(lambda: m.fmu.setFMUstate(s)) == fmi2Error
+    assert "other interface" in m.log.text()
+    assert list(get_states(m.fmu)) == list(before)
+    # Its own states restore fine, bit for bit.
+    own = m.fmu.getFMUstate()
+    set_states(m.fmu, before * 1.01)
+    m.fmu.setFMUstate(own)
+    assert list(get_states(m.fmu)) == list(before)
+    m.fmu.terminate()
+    m.fmu.freeInstance()
+    cs.free()
