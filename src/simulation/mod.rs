@@ -216,8 +216,18 @@ impl Simulation {
     /// New inputs take effect at the communication time: the integrator
     /// restarts there from the sampled state, dropping what it computed
     /// ahead under the old inputs.
+    #[inline]
     pub(crate) fn sync_inputs(&mut self) {
-        if !std::mem::take(&mut self.inputs_touched) || self.pending == self.model.inputs {
+        // The common case, nothing set since the last step, stays inline.
+        if self.inputs_touched {
+            self.apply_inputs();
+        }
+    }
+
+    #[cold]
+    fn apply_inputs(&mut self) {
+        self.inputs_touched = false;
+        if self.pending == self.model.inputs {
             return;
         }
         if !self.initialized {
@@ -638,7 +648,7 @@ impl Simulation {
             time_reached,
         };
         self.sync_inputs();
-        self.events = EventRecord::default();
+        self.events.count = 0;
         let events = &mut self.events;
         let r = self
             .integrator
