@@ -213,7 +213,9 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Sta
                     State::StepComplete
                 };
                 inst.last_successful_time = inst.sim.time;
-                inst.log_events(&inst.sim.events);
+                if inst.sim.events.count > 0 {
+                    inst.log_events(&inst.sim.events);
+                }
                 fmi2OK
             }
             Err(e) => inst.fail(fmi2Error, &format!("fmi2ExitInitializationMode: {e}")),
@@ -439,7 +441,9 @@ pub unsafe extern "C" fn fmi2DoStep(
         {
             Ok(()) => {
                 inst.last_successful_time = inst.sim.time;
-                inst.log_events(&inst.sim.events);
+                if inst.sim.events.count > 0 {
+                    inst.log_events(&inst.sim.events);
+                }
                 fmi2OK
             }
             Err(f) if f.kind == FailureKind::Integration => {

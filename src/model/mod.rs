@@ -42,7 +42,6 @@ pub const EVENT_NAMES: [&str; NE] = [
 /// Scales that make the states and indicators of order one; the
 /// integrator's absolute tolerances are the relative one times these.
 pub const STATE_SCALE: [f64; NX] = [1e6, 1e6, 10.0, 1e-4];
-pub const ENERGY_SCALE: f64 = 0.1;
 const PRESSURE_SCALE: f64 = 1e6;
 const SPEED_SCALE: f64 = 10.0;
 const TORQUE_SCALE: f64 = 10.0;
@@ -90,6 +89,38 @@ pub struct Model {
     pub inputs: Inputs,
     pub modes: Modes,
     pub valves: Valves,
+    /// Derived from `params` by `refresh`: the right-hand side multiplies
+    /// by these instead of dividing at every evaluation.
+    pub k: Coefficients,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Coefficients {
+    pub c_p: f64,
+    pub c_s: f64,
+    pub inv_c_p: f64,
+    pub inv_c_s: f64,
+    pub inv_inertia: f64,
+    pub inv_t_z: f64,
+}
+
+impl Coefficients {
+    pub fn of(p: &Parameters) -> Self {
+        let c_p = p.pump_line_volume / p.bulk_modulus;
+        let c_s = p.motor_line_volume / p.bulk_modulus;
+        Coefficients {
+            c_p,
+            c_s,
+            inv_c_p: 1.0 / c_p,
+            inv_c_s: 1.0 / c_s,
+            inv_inertia: 1.0 / p.motor_inertia,
+            inv_t_z: if p.relief_time_constant > 0.0 {
+                1.0 / p.relief_time_constant
+            } else {
+                0.0
+            },
+        }
+    }
 }
 
 /// Flows and their partial derivatives at one point, shared by the
@@ -118,6 +149,7 @@ impl Model {
     pub fn new(params: Parameters, inputs: Inputs) -> Self {
         let y = commands(&inputs);
         Model {
+            k: Coefficients::of(&params),
             params,
             inputs,
             modes: Modes::default(),
@@ -126,6 +158,11 @@ impl Model {
                 t_ref: 0.0,
             },
         }
+    }
+
+    /// Recompute the coefficients after the parameters changed.
+    pub fn refresh(&mut self) {
+        self.k = Coefficients::of(&self.params);
     }
 
     fn displacements(&self) -> [f64; 4] {
@@ -176,6 +213,7 @@ impl Model {
 
     /// The paper's initial state (MODEL.md item 8) at time t0, with y_i = s_i.
     pub fn initialize(&mut self, t0: f64) -> Vector<NX> {
+        self.refresh();
         self.valves = Valves {
             y_ref: commands(&self.inputs),
             t_ref: t0,
@@ -250,12 +288,32 @@ impl Model {
         }
     }
 
-    fn capacitances(&self) -> (f64, f64) {
+    /// The state derivatives (eqs. 1-3 and 5) from the flows at x.
+    fn state_rates(&self, f: &Flows, x: &Vector<NX>) -> Vector<NX> {
         let p = &self.params;
-        (
-            p.pump_line_volume / p.bulk_modulus,
-            p.motor_line_volume / p.bulk_modulus,
-        )
+        let k = &self.k;
+        let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
+        let dw = if self.modes.stuck {
+            0.0
+        } else {
+            (p.motor_displacement * ps - self.inputs.load_torque - p.motor_viscous_friction * ws)
+                * k.inv_inertia
+        };
+        let dqz = if self.inertial_relief() {
+            (f.q_z_target - x[QZ]) * k.inv_t_z
+        } else {
+            0.0
+        };
+        Vector::<NX>::from([
+            (f.q_p - p.pump_leakage * pp - f.q_r - f.q_z + f.q_mp) * k.inv_c_p,
+            (f.q_r - p.motor_displacement * ws - p.motor_leakage * ps + f.q_ms) * k.inv_c_s,
+            dw,
+            dqz,
+        ])
+    }
+
+    fn capacitances(&self) -> (f64, f64) {
+        (self.k.c_p, self.k.c_s)
     }
 
     pub fn stored_energy(&self, x: &Vector<NX>) -> f64 {
@@ -329,25 +387,8 @@ impl HybridSystem<NX, NQ, NE> for Model {
     fn rhs(&self, t: f64, x: &Vector<NX>) -> (Vector<NX>, Vector<NQ>) {
         let p = &self.params;
         let f = self.flows(t, x);
-        let (c_p, c_s) = self.capacitances();
         let m = self.inputs.load_torque;
         let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
-        let dw = if self.modes.stuck {
-            0.0
-        } else {
-            (p.motor_displacement * ps - m - p.motor_viscous_friction * ws) / p.motor_inertia
-        };
-        let dqz = if self.inertial_relief() {
-            (f.q_z_target - x[QZ]) / p.relief_time_constant
-        } else {
-            0.0
-        };
-        let dx = Vector::<NX>::from([
-            (f.q_p - p.pump_leakage * pp - f.q_r - f.q_z + f.q_mp) / c_p,
-            (f.q_r - p.motor_displacement * ws - p.motor_leakage * ps + f.q_ms) / c_s,
-            dw,
-            dqz,
-        ]);
         let de = Vector::<NQ>::from([
             pp * f.q_p,
             m * ws,
@@ -357,7 +398,11 @@ impl HybridSystem<NX, NQ, NE> for Model {
             p.motor_viscous_friction * ws * ws,
             pp * f.q_mp + ps * f.q_ms,
         ]);
-        (dx, de)
+        (self.state_rates(&f, x), de)
+    }
+
+    fn rhs_x(&self, t: f64, x: &Vector<NX>) -> Vector<NX> {
+        self.state_rates(&self.flows(t, x), x)
     }
 
     fn jacobian(&self, t: f64, x: &Vector<NX>) -> Jacobian<NX, NQ> {

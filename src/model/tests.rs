@@ -79,6 +79,7 @@ fn random_model(r: &mut Lcg) -> Model {
         y_ref: [r.next(), r.next(), r.next(), r.next()],
         t_ref: 0.0,
     };
+    m.refresh();
     m.modes = Modes {
         stuck: r.next() < 0.3,
         relief_open: r.next() < 0.5,
@@ -232,7 +233,6 @@ fn energy_balance_holds_over_steps() {
     let mut integ = Integrator::new(
         tol,
         Vector::<NX>::from(STATE_SCALE) * tol,
-        Vector::<NQ>::repeat(ENERGY_SCALE * tol),
         0.0,
         x,
         Vector::<NQ>::zeros(),

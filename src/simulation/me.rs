@@ -7,8 +7,9 @@ use crate::solver::{HybridSystem, Vector, Watch};
 use crate::variables::{vr, DERIVATIVE_VRS, STATE_VRS};
 
 /// Nominal magnitudes of the states, so that states divided by them are of
-/// order one: 100 bar, 1000 rpm, 10 l/min, 10 kJ.
-pub const NOMINALS: [f64; NS] = [1e7, 1e7, 100.0, 1e-4, 1e4, 1e4, 1e4, 1e4, 1e4, 1e4, 1e4];
+/// order one: 100 bar, 1000 rpm, 10 l/min, 10 kJ, and 1 J for the small
+/// make-up work. Importers scale their absolute tolerances by these.
+pub const NOMINALS: [f64; NS] = [1e7, 1e7, 100.0, 1e-4, 1e4, 1e4, 1e4, 1e4, 1e4, 1e4, 1.0];
 
 /// What fmi2NewDiscreteStates reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

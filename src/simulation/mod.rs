@@ -6,7 +6,7 @@
 mod me;
 pub use me::{EventUpdate, NOMINALS};
 
-use crate::model::{self, Model, Modes, ENERGY_SCALE, NE, NQ, NX, STATE_SCALE};
+use crate::model::{self, Model, Modes, NE, NQ, NX, STATE_SCALE};
 use crate::solver::{Integrator, SolverError, Vector};
 use crate::variables::{
     variable, Causality, Inputs, Locals, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
@@ -123,7 +123,6 @@ impl Simulation {
         Integrator::new(
             tol,
             Vector::<NX>::from(STATE_SCALE) * tol,
-            Vector::<NQ>::repeat(ENERGY_SCALE * tol),
             t,
             Vector::<NX>::zeros(),
             Vector::<NQ>::zeros(),
@@ -567,6 +566,9 @@ impl Simulation {
         }
         if x[model::WS] < 0.0 {
             return Err("the motor turns backwards".into());
+        }
+        if self.model.k != model::Coefficients::of(&self.model.params) {
+            return Err("the derived coefficients disagree with the parameters".into());
         }
         self.integrator
             .validate()

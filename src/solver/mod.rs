@@ -51,6 +51,10 @@ pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
     fn mode(&self) -> Self::Mode;
     /// Derivatives of the states and of the quadratures, in the current mode.
     fn rhs(&self, t: f64, x: &Vector<N>) -> (Vector<N>, Vector<Q>);
+    /// The state derivatives alone (the Rosenbrock stages need no more).
+    fn rhs_x(&self, t: f64, x: &Vector<N>) -> Vector<N> {
+        self.rhs(t, x).0
+    }
     /// The exact Jacobian of `rhs` in the current mode.
     fn jacobian(&self, t: f64, x: &Vector<N>) -> Jacobian<N, Q>;
     /// Event indicators, scaled to be of order one.
@@ -120,11 +124,16 @@ impl std::fmt::Display for SolverError {
 /// (never shortening a step to land on a communication point) and answers
 /// for any time inside its last step from the continuous output. `t`, `x`,
 /// `q` are where it has reached; `[t_a, t]` is the last step.
+///
+/// Only the implicit states take part in the Rosenbrock stages and the
+/// error control. The quadratures are integrated over each accepted step
+/// from their integrands at s = 0, 1/3, 2/3, 1 of the step's continuous
+/// output (a cubic, the 3/8 rule over the whole step), which also gives
+/// them a continuous output.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Integrator<const N: usize, const Q: usize, Mo> {
     pub rtol: f64,
     pub atol_x: Vector<N>,
-    pub atol_q: Vector<Q>,
     /// Step size for the next step; 0 lets the integrator choose one.
     pub h: f64,
     pub h_min: f64,
@@ -143,8 +152,9 @@ pub struct Integrator<const N: usize, const Q: usize, Mo> {
     q_a: Vector<Q>,
     /// The step's end as the method computed it, before any switching there.
     x_b: Vector<N>,
-    q_b: Vector<Q>,
-    dense: Dense<N, Q>,
+    dense: Dense<N>,
+    /// The quadratures' integrand over the last step, c0 + c1 s + c2 s^2 + c3 s^3.
+    quad: [Vector<Q>; 4],
     /// The mode in force inside the last step.
     mode_a: Mo,
     /// The derivatives at (t, x), kept from the error check for the next step.
@@ -170,21 +180,12 @@ const DEADBAND: f64 = 1e-9;
 const MAX_SWITCHES_AT_ONE_TIME: u32 = 16;
 
 impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
-    pub fn new(
-        rtol: f64,
-        atol_x: Vector<N>,
-        atol_q: Vector<Q>,
-        t: f64,
-        x: Vector<N>,
-        q: Vector<Q>,
-        mode: Mo,
-    ) -> Self {
+    pub fn new(rtol: f64, atol_x: Vector<N>, t: f64, x: Vector<N>, q: Vector<Q>, mode: Mo) -> Self {
         let zero_n = Vector::<N>::zeros();
         let zero_q = Vector::<Q>::zeros();
         Integrator {
             rtol,
             atol_x,
-            atol_q,
             h: 0.0,
             h_min: 1e-14,
             max_steps: 1_000_000,
@@ -200,13 +201,11 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             x_a: x,
             q_a: q,
             x_b: x,
-            q_b: q,
             dense: Dense {
                 ax: zero_n,
                 bx: zero_n,
-                aq: zero_q,
-                bq: zero_q,
             },
+            quad: [zero_q; 4],
             mode_a: mode,
             fx: zero_n,
             fq: zero_q,
@@ -221,14 +220,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         let keep = (
             self.rtol,
             self.atol_x,
-            self.atol_q,
             self.h,
             self.h_min,
             self.max_steps,
             self.stats,
         );
-        *self = Self::new(keep.0, keep.1, keep.2, t, x, q, mode);
-        (self.h, self.h_min, self.max_steps, self.stats) = (keep.3, keep.4, keep.5, keep.6);
+        *self = Self::new(keep.0, keep.1, t, x, q, mode);
+        (self.h, self.h_min, self.max_steps, self.stats) = (keep.2, keep.3, keep.4, keep.5);
     }
 
     /// The state at `t`, which must lie in the last step `[t_a, self.t]`.
@@ -248,7 +246,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         };
         Sample {
             x: self.dense.x_at(&self.x_a, &self.x_b, s),
-            q: self.dense.q_at(&self.q_a, &self.q_b, s),
+            q: self.q_a + quad_integral(&self.quad, s) * span,
             mode: Some(self.mode_a),
         }
     }
@@ -259,12 +257,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         if !(ok(self.rtol) && self.rtol > 0.0) {
             return Err("relative tolerance".into());
         }
-        if !self
-            .atol_x
-            .iter()
-            .chain(self.atol_q.iter())
-            .all(|&a| ok(a) && a > 0.0)
-        {
+        if !self.atol_x.iter().all(|&a| ok(a) && a > 0.0) {
             return Err("absolute tolerances".into());
         }
         if !(ok(self.h) && ok(self.h_min) && ok(self.h_old) && ok(self.err_old)) {
@@ -277,9 +270,17 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         let finite = [&self.x, &self.x_a, &self.x_b, &d.ax, &d.bx, &self.fx]
             .iter()
             .all(|v| v.iter().all(|c| c.is_finite()))
-            && [&self.q, &self.q_a, &self.q_b, &d.aq, &d.bq, &self.fq]
-                .iter()
-                .all(|v| v.iter().all(|c| c.is_finite()));
+            && [
+                &self.q,
+                &self.q_a,
+                &self.fq,
+                &self.quad[0],
+                &self.quad[1],
+                &self.quad[2],
+                &self.quad[3],
+            ]
+            .iter()
+            .all(|v| v.iter().all(|c| c.is_finite()));
         if !finite || !self.t.is_finite() || !self.t_a.is_finite() || self.t_a > self.t {
             return Err("last step".into());
         }
@@ -292,41 +293,20 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         self.rejected_last = false;
     }
 
-    /// Reciprocal error weights 1 / (atol + rtol max(|y0|, |y1|)) of a step.
-    fn weights(
-        &self,
-        x0: &Vector<N>,
-        x1: &Vector<N>,
-        q0: &Vector<Q>,
-        q1: &Vector<Q>,
-    ) -> (Vector<N>, Vector<Q>) {
-        let mut wx = Vector::<N>::zeros();
-        for i in 0..N {
-            wx[i] = 1.0 / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()));
-        }
-        let mut wq = Vector::<Q>::zeros();
-        for i in 0..Q {
-            wq[i] = 1.0 / (self.atol_q[i] + self.rtol * q0[i].abs().max(q1[i].abs()));
-        }
-        (wx, wq)
-    }
-
-    fn error_norm(w: &(Vector<N>, Vector<Q>), ex: &Vector<N>, eq: &Vector<Q>) -> f64 {
+    /// The weighted RMS norm of a state error over a step from x0 to x1.
+    fn error_norm(&self, x0: &Vector<N>, x1: &Vector<N>, e: &Vector<N>) -> f64 {
         let mut s = 0.0;
         for i in 0..N {
-            s += (ex[i] * w.0[i]).powi(2);
+            s += (e[i] / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()))).powi(2);
         }
-        for i in 0..Q {
-            s += (eq[i] * w.1[i]).powi(2);
-        }
-        (s / (N + Q) as f64).sqrt()
+        (s / N as f64).sqrt()
     }
 
     fn initial_step<S, const M: usize>(&self, sys: &S, span: f64) -> f64
     where
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        let (f, _) = sys.rhs(self.t, &self.x);
+        let f = sys.rhs_x(self.t, &self.x);
         let mut d0 = 0.0;
         let mut d1 = 0.0;
         for i in 0..N {
@@ -410,7 +390,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             if self.h <= 0.0 || !self.h.is_finite() {
                 self.h = self.initial_step(sys, t_end - self.t);
             }
-            let (t0, x0, q0) = (self.t, self.x, self.q);
+            let (t0, x0) = (self.t, self.x);
             let mut h = self.h;
             let (f0x, f0q) = if self.f_valid {
                 (self.fx, self.fq)
@@ -422,22 +402,21 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             self.stats.jacobian_evals += 1;
 
             // Error-controlled attempts.
-            let r = loop {
-                let r = rodas4::step(sys, t0, &x0, &q0, h, &f0x, &f0q, &jac);
+            let (r, f1x, f1q) = loop {
+                let r = rodas4::step(sys, t0, &x0, h, &f0x, &jac);
                 self.stats.rhs_evals += 6;
                 // The continuous output answers for the communication
                 // points, so its error is controlled as well: the step's
                 // interpolant must agree at mid-step with the cubic Hermite
                 // one through both ends and their slopes.
                 let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
-                let mid_x = r.dense.x_at(&x0, &r.x, 0.5);
-                let mid_q = r.dense.q_at(&q0, &r.q, 0.5);
-                let herm_x = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
-                let herm_q = (q0 + r.q) * 0.5 + (f0q - f1q) * (h / 8.0);
-                let w = self.weights(&x0, &r.x, &q0, &r.q);
-                let err_dense = Self::error_norm(&w, &(mid_x - herm_x), &(mid_q - herm_q));
-                let err = Self::error_norm(&w, &r.err_x, &r.err_q).max(err_dense);
-                (self.fx, self.fq) = (f1x, f1q);
+                let mid = r.dense.x_at(&x0, &r.x, 0.5);
+                let herm = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
+                let err = self.error_norm(&x0, &r.x, &r.err_x).max(self.error_norm(
+                    &x0,
+                    &r.x,
+                    &(mid - herm),
+                ));
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let fac = if err.is_finite() {
                     (err.sqrt().sqrt() / 0.9).clamp(1.0 / 6.0, 5.0)
@@ -461,8 +440,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                     self.err_old = err.max(1e-2);
                     self.h = h_new;
                     self.stats.steps += 1;
-                    self.f_valid = true;
-                    break r;
+                    break (r, f1x, f1q);
                 }
                 self.stats.rejected += 1;
                 self.rejected_last = true;
@@ -500,12 +478,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 if theta * h > 1e-13 * t0.abs().max(1.0) {
                     // Retake the step to end on the event: full accuracy there.
                     let h_ev = theta * h;
-                    let re = rodas4::step(sys, t0, &x0, &q0, h_ev, &f0x, &f0q, &jac);
-                    self.stats.rhs_evals += 5;
+                    let re = rodas4::step(sys, t0, &x0, h_ev, &f0x, &jac);
+                    let (_, fe_q) = sys.rhs(t0 + h_ev, &re.x);
+                    self.stats.rhs_evals += 6;
                     if !re.finite() {
                         return Err(SolverError::NotFinite { t: t0 });
                     }
-                    self.keep_step(sys.mode(), t0, &x0, &q0, t0 + h_ev, &re.x, &re.q, &re.dense);
+                    self.keep_step(sys, t0, &x0, &f0q, h_ev, &re, &fe_q);
                     switches_here = 0;
                 } else {
                     switches_here += 1;
@@ -527,34 +506,54 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 continue;
             }
             switches_here = 0;
-            self.keep_step(sys.mode(), t0, &x0, &q0, t1, &r.x, &r.q, &r.dense);
+            self.keep_step(sys, t0, &x0, &f0q, h, &r, &f1q);
+            (self.fx, self.fq, self.f_valid) = (f1x, f1q, true);
         }
         Ok(())
     }
 
+    /// Accept the step of size `h` from (t0, x0): the state, its continuous
+    /// output, and the quadratures integrated over it.
     #[allow(clippy::too_many_arguments)]
-    fn keep_step(
+    fn keep_step<S, const M: usize>(
         &mut self,
-        mode: Mo,
+        sys: &S,
         t0: f64,
         x0: &Vector<N>,
-        q0: &Vector<Q>,
-        t1: f64,
-        x1: &Vector<N>,
-        q1: &Vector<Q>,
-        dense: &Dense<N, Q>,
-    ) {
+        g0: &Vector<Q>,
+        h: f64,
+        r: &rodas4::StepResult<N>,
+        g3: &Vector<Q>,
+    ) where
+        S: HybridSystem<N, Q, M, Mode = Mo>,
+    {
+        let (_, g1) = sys.rhs(t0 + h / 3.0, &r.dense.x_at(x0, &r.x, 1.0 / 3.0));
+        let (_, g2) = sys.rhs(t0 + 2.0 * h / 3.0, &r.dense.x_at(x0, &r.x, 2.0 / 3.0));
+        self.stats.rhs_evals += 2;
+        // The cubic through the integrand at s = 0, 1/3, 2/3, 1 (Newton's
+        // forward differences with u = 3 s, expanded in powers of s); over
+        // the whole step this is the 3/8 rule. Simpson's rule, one
+        // evaluation fewer, left the start-up's energy balance open by
+        // 2.5e-5 of E_pump instead of below 1e-6.
+        let d1 = g1 - g0;
+        let d2 = g2 - g1 * 2.0 + g0;
+        let d3 = g3 - g2 * 3.0 + g1 * 3.0 - g0;
+        self.quad = [*g0, d1 * 3.0 - d2 * 1.5 + d3, (d2 - d3) * 4.5, d3 * 4.5];
+        self.q_a = self.q;
+        self.q += quad_integral(&self.quad, 1.0) * h;
         self.t_a = t0;
         self.x_a = *x0;
-        self.q_a = *q0;
-        self.x_b = *x1;
-        self.q_b = *q1;
-        self.dense = *dense;
-        self.mode_a = mode;
-        self.t = t1;
-        self.x = *x1;
-        self.q = *q1;
+        self.x_b = r.x;
+        self.dense = r.dense;
+        self.mode_a = sys.mode();
+        self.t = t0 + h;
+        self.x = r.x;
     }
+}
+
+/// The integral from 0 to s of c0 + c1 u + c2 u^2 + c3 u^3.
+fn quad_integral<const Q: usize>(c: &[Vector<Q>; 4], s: f64) -> Vector<Q> {
+    (c[0] + (c[1] * 0.5 + (c[2] * (1.0 / 3.0) + c[3] * (0.25 * s)) * s) * s) * s
 }
 
 /// The first root of `g` on (0, 1], where g(0) < 0 < g(1), to within 1e-13

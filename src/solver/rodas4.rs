@@ -56,155 +56,83 @@ const E34: f64 = 0.2476722511418386e+02;
 const E35: f64 = -0.6594389125716872e+01;
 
 /// Coefficients of the continuous output of one step:
-/// y(t0 + s h) = (1 - s) y0 + s (y1 + (1 - s) (a + s b)).
+/// x(t0 + s h) = (1 - s) x0 + s (x1 + (1 - s) (a + s b)).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Dense<const N: usize, const Q: usize> {
+pub struct Dense<const N: usize> {
     pub ax: Vector<N>,
     pub bx: Vector<N>,
-    pub aq: Vector<Q>,
-    pub bq: Vector<Q>,
 }
 
-impl<const N: usize, const Q: usize> Dense<N, Q> {
+impl<const N: usize> Dense<N> {
     pub fn x_at(&self, x0: &Vector<N>, x1: &Vector<N>, s: f64) -> Vector<N> {
         x0 * (1.0 - s) + (x1 + (self.ax + self.bx * s) * (1.0 - s)) * s
     }
-    pub fn q_at(&self, q0: &Vector<Q>, q1: &Vector<Q>, s: f64) -> Vector<Q> {
-        q0 * (1.0 - s) + (q1 + (self.aq + self.bq * s) * (1.0 - s)) * s
-    }
 }
 
-pub struct StepResult<const N: usize, const Q: usize> {
+pub struct StepResult<const N: usize> {
     pub x: Vector<N>,
-    pub q: Vector<Q>,
     pub err_x: Vector<N>,
-    pub err_q: Vector<Q>,
-    pub dense: Dense<N, Q>,
+    pub dense: Dense<N>,
 }
 
-impl<const N: usize, const Q: usize> StepResult<N, Q> {
+impl<const N: usize> StepResult<N> {
     pub fn finite(&self) -> bool {
-        self.x.iter().chain(self.q.iter()).all(|v| v.is_finite())
+        self.x.iter().all(|v| v.is_finite())
     }
 }
 
-/// One attempt of size `h` from (t, x, q), given f and the Jacobian at the
-/// start. The quadrature rows of the iteration matrix are
-/// [-h gamma fq_x, I], so their stage increments follow from the state
-/// increments without enlarging the LU decomposition.
+/// One attempt of size `h` from (t, x), given f and the Jacobian at the
+/// start. Only the implicit states take part: the quadratures are
+/// integrated afterwards over the step's continuous output.
 #[allow(clippy::too_many_arguments)]
 pub fn step<S, const N: usize, const Q: usize, const M: usize>(
     sys: &S,
     t: f64,
     x: &Vector<N>,
-    q: &Vector<Q>,
     h: f64,
     f0x: &Vector<N>,
-    f0q: &Vector<Q>,
     jac: &Jacobian<N, Q>,
-) -> StepResult<N, Q>
+) -> StepResult<N>
 where
     S: HybridSystem<N, Q, M>,
 {
     let gh = GAMMA * h;
     let w: SMatrix<f64, N, N> = SMatrix::<f64, N, N>::identity() / gh - jac.fx_x;
-    let lu = Lu::new(w);
     let nan = || StepResult {
         x: Vector::<N>::repeat(f64::NAN),
-        q: Vector::<Q>::repeat(f64::NAN),
         err_x: Vector::<N>::repeat(f64::NAN),
-        err_q: Vector::<Q>::repeat(f64::NAN),
         dense: Dense {
             ax: Vector::<N>::zeros(),
             bx: Vector::<N>::zeros(),
-            aq: Vector::<Q>::zeros(),
-            bq: Vector::<Q>::zeros(),
         },
     };
-    let solve = |rx: Vector<N>, rq: Vector<Q>| -> Option<(Vector<N>, Vector<Q>)> {
-        let kx = lu.as_ref()?.solve(rx);
-        let kq = (rq + mul(&jac.fq_x, &kx)) * gh;
-        Some((kx, kq))
+    let Some(lu) = Lu::new(w) else {
+        return nan();
     };
     let ih = 1.0 / h;
 
-    let Some((k1x, k1q)) = solve(f0x + jac.fx_t * (h * D1), f0q + jac.fq_t * (h * D1)) else {
-        return nan();
-    };
-
-    let u = x + k1x * A21;
-    let (fx, fq) = sys.rhs(t + C2 * h, &u);
-    let Some((k2x, k2q)) = solve(
-        fx + jac.fx_t * (h * D2) + k1x * (C21 * ih),
-        fq + jac.fq_t * (h * D2) + k1q * (C21 * ih),
-    ) else {
-        return nan();
-    };
-
-    let u = x + k1x * A31 + k2x * A32;
-    let (fx, fq) = sys.rhs(t + C3 * h, &u);
-    let Some((k3x, k3q)) = solve(
-        fx + jac.fx_t * (h * D3) + (k1x * C31 + k2x * C32) * ih,
-        fq + jac.fq_t * (h * D3) + (k1q * C31 + k2q * C32) * ih,
-    ) else {
-        return nan();
-    };
-
-    let u = x + k1x * A41 + k2x * A42 + k3x * A43;
-    let (fx, fq) = sys.rhs(t + C4 * h, &u);
-    let Some((k4x, k4q)) = solve(
-        fx + jac.fx_t * (h * D4) + (k1x * C41 + k2x * C42 + k3x * C43) * ih,
-        fq + jac.fq_t * (h * D4) + (k1q * C41 + k2q * C42 + k3q * C43) * ih,
-    ) else {
-        return nan();
-    };
-
-    let dx5 = k1x * A51 + k2x * A52 + k3x * A53 + k4x * A54;
-    let dq5 = k1q * A51 + k2q * A52 + k3q * A53 + k4q * A54;
-    let (fx, fq) = sys.rhs(t + h, &(x + dx5));
-    let Some((k5x, k5q)) = solve(
-        fx + (k1x * C51 + k2x * C52 + k3x * C53 + k4x * C54) * ih,
-        fq + (k1q * C51 + k2q * C52 + k3q * C53 + k4q * C54) * ih,
-    ) else {
-        return nan();
-    };
-
-    let dx6 = dx5 + k5x;
-    let dq6 = dq5 + k5q;
-    let (fx, fq) = sys.rhs(t + h, &(x + dx6));
-    let Some((k6x, k6q)) = solve(
-        fx + (k1x * C61 + k2x * C62 + k3x * C63 + k4x * C64 + k5x * C65) * ih,
-        fq + (k1q * C61 + k2q * C62 + k3q * C63 + k4q * C64 + k5q * C65) * ih,
-    ) else {
-        return nan();
-    };
+    let k1 = lu.solve(f0x + jac.fx_t * (h * D1));
+    let f = sys.rhs_x(t + C2 * h, &(x + k1 * A21));
+    let k2 = lu.solve(f + jac.fx_t * (h * D2) + k1 * (C21 * ih));
+    let f = sys.rhs_x(t + C3 * h, &(x + k1 * A31 + k2 * A32));
+    let k3 = lu.solve(f + jac.fx_t * (h * D3) + (k1 * C31 + k2 * C32) * ih);
+    let f = sys.rhs_x(t + C4 * h, &(x + k1 * A41 + k2 * A42 + k3 * A43));
+    let k4 = lu.solve(f + jac.fx_t * (h * D4) + (k1 * C41 + k2 * C42 + k3 * C43) * ih);
+    let dx5 = k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54;
+    let f = sys.rhs_x(t + h, &(x + dx5));
+    let k5 = lu.solve(f + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih);
+    let dx6 = dx5 + k5;
+    let f = sys.rhs_x(t + h, &(x + dx6));
+    let k6 = lu.solve(f + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih);
 
     StepResult {
-        x: x + dx6 + k6x,
-        q: q + dq6 + k6q,
-        err_x: k6x,
-        err_q: k6q,
+        x: x + dx6 + k6,
+        err_x: k6,
         dense: Dense {
-            ax: k1x * E21 + k2x * E22 + k3x * E23 + k4x * E24 + k5x * E25,
-            bx: k1x * E31 + k2x * E32 + k3x * E33 + k4x * E34 + k5x * E35,
-            aq: k1q * E21 + k2q * E22 + k3q * E23 + k4q * E24 + k5q * E25,
-            bq: k1q * E31 + k2q * E32 + k3q * E33 + k4q * E34 + k5q * E35,
+            ax: k1 * E21 + k2 * E22 + k3 * E23 + k4 * E24 + k5 * E25,
+            bx: k1 * E31 + k2 * E32 + k3 * E33 + k4 * E34 + k5 * E35,
         },
     }
-}
-
-/// `a x` for a Q x N matrix: spelled out because nalgebra's generic
-/// products need dimension bounds that const generics cannot state here.
-fn mul<const Q: usize, const N: usize>(a: &SMatrix<f64, Q, N>, x: &Vector<N>) -> Vector<Q> {
-    let mut y = Vector::<Q>::zeros();
-    for i in 0..Q {
-        let mut s = 0.0;
-        for j in 0..N {
-            s += a[(i, j)] * x[j];
-        }
-        y[i] = s;
-    }
-    y
 }
 
 /// LU decomposition with partial pivoting of a small fixed-size matrix,

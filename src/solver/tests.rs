@@ -39,7 +39,6 @@ fn stiff_linear_system_meets_its_tolerance() {
         let mut integ = Integrator::new(
             rtol,
             Vector2::repeat(rtol),
-            Vector1::repeat(rtol),
             0.0,
             Vector2::new(1.0, 0.0),
             Vector1::zeros(),
@@ -141,7 +140,6 @@ fn events_are_located_and_switch_modes() {
     let mut integ = Integrator::new(
         1e-8,
         Vector2::repeat(1e-8),
-        Vector::<0>::zeros(),
         0.0,
         Vector2::new(0.5, 0.0),
         Vector::<0>::zeros(),
