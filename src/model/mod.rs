@@ -69,16 +69,44 @@ pub struct Valves {
 
 /// The regularised signed square root of MODEL.md item 4 and its derivative.
 pub fn orifice(x: f64, dp_t: f64) -> (f64, f64) {
+    orifice_with::<true>(x, &Laminar::of(dp_t))
+}
+
+/// The constants of the laminar cubic, computed once per parameter set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Laminar {
+    pub dp_t: f64,
+    pub inv_dp_t2: f64,
+    pub inv_4_sqrt_dp_t: f64,
+}
+
+impl Laminar {
+    pub fn of(dp_t: f64) -> Self {
+        Laminar {
+            dp_t,
+            inv_dp_t2: 1.0 / (dp_t * dp_t),
+            inv_4_sqrt_dp_t: 0.25 / dp_t.sqrt(),
+        }
+    }
+}
+
+/// `orifice`, with the derivative only when `D` (the right-hand side needs
+/// none; the Jacobian does).
+#[inline]
+fn orifice_with<const D: bool>(x: f64, l: &Laminar) -> (f64, f64) {
     let a = x.abs();
-    if a >= dp_t {
+    if a >= l.dp_t {
         let r = a.sqrt();
-        (x.signum() * r, 0.5 / r)
+        (x.signum() * r, if D { 0.5 / r } else { 0.0 })
     } else {
-        let s = dp_t.sqrt();
-        let z = x / dp_t;
+        let z2 = x * x * l.inv_dp_t2;
         (
-            x * (5.0 - z * z) / (4.0 * s),
-            (5.0 - 3.0 * z * z) / (4.0 * s),
+            x * (5.0 - z2) * l.inv_4_sqrt_dp_t,
+            if D {
+                (5.0 - 3.0 * z2) * l.inv_4_sqrt_dp_t
+            } else {
+                0.0
+            },
         )
     }
 }
@@ -102,10 +130,16 @@ pub struct Coefficients {
     pub inv_c_s: f64,
     pub inv_inertia: f64,
     pub inv_t_z: f64,
+    /// The commanded displacement sum(s_i q_i), and whether every valve
+    /// already sits at its command (then y_i = s_i and no exp is needed).
+    pub disp_commanded: f64,
+    pub valves_settled: bool,
+    pub laminar: Laminar,
 }
 
 impl Coefficients {
-    pub fn of(p: &Parameters) -> Self {
+    pub fn of(p: &Parameters, inputs: &Inputs, valves: &Valves) -> Self {
+        let s = commands(inputs);
         let c_p = p.pump_line_volume / p.bulk_modulus;
         let c_s = p.motor_line_volume / p.bulk_modulus;
         Coefficients {
@@ -119,6 +153,17 @@ impl Coefficients {
             } else {
                 0.0
             },
+            disp_commanded: dot(
+                &s,
+                &[
+                    p.pump1_displacement,
+                    p.pump2_displacement,
+                    p.pump3_displacement,
+                    p.pump4_displacement,
+                ],
+            ),
+            valves_settled: valves.y_ref == s,
+            laminar: Laminar::of(p.laminar_pressure),
         }
     }
 }
@@ -147,22 +192,22 @@ struct Flows {
 
 impl Model {
     pub fn new(params: Parameters, inputs: Inputs) -> Self {
-        let y = commands(&inputs);
+        let valves = Valves {
+            y_ref: commands(&inputs),
+            t_ref: 0.0,
+        };
         Model {
-            k: Coefficients::of(&params),
+            k: Coefficients::of(&params, &inputs, &valves),
             params,
             inputs,
             modes: Modes::default(),
-            valves: Valves {
-                y_ref: y,
-                t_ref: 0.0,
-            },
+            valves,
         }
     }
 
     /// Recompute the coefficients after the parameters changed.
     pub fn refresh(&mut self) {
-        self.k = Coefficients::of(&self.params);
+        self.k = Coefficients::of(&self.params, &self.inputs, &self.valves);
     }
 
     fn displacements(&self) -> [f64; 4] {
@@ -209,15 +254,16 @@ impl Model {
         let (y, _) = self.valve_positions(t);
         self.valves = Valves { y_ref: y, t_ref: t };
         self.inputs = inputs.clone();
+        self.refresh();
     }
 
     /// The paper's initial state (MODEL.md item 8) at time t0, with y_i = s_i.
     pub fn initialize(&mut self, t0: f64) -> Vector<NX> {
-        self.refresh();
         self.valves = Valves {
             y_ref: commands(&self.inputs),
             t_ref: t0,
         };
+        self.refresh();
         let (y, _) = self.valve_positions(t0);
         let q_p0: f64 = self.inputs.pump_speed * dot(&y, &self.displacements());
         let g = self.opening() * self.params.valve_conductance;
@@ -240,22 +286,35 @@ impl Model {
     }
 
     fn flows(&self, t: f64, x: &Vector<NX>) -> Flows {
+        self.flows_with::<true>(t, x)
+    }
+
+    /// The flows, with their derivatives only when `D`.
+    #[inline]
+    fn flows_with<const D: bool>(&self, t: f64, x: &Vector<NX>) -> Flows {
         let p = &self.params;
-        let (y, dy) = self.valve_positions(t);
-        let q = self.displacements();
-        let disp = dot(&y, &q);
+        let settled = self.k.valves_settled
+            || p.switching_time_constant <= 0.0
+            || t - self.valves.t_ref > 40.0 * p.switching_time_constant;
+        let (disp, disp_rate) = if settled {
+            (self.k.disp_commanded, 0.0)
+        } else {
+            let (y, dy) = self.valve_positions(t);
+            let q = self.displacements();
+            (dot(&y, &q), dot(&dy, &q))
+        };
         let w_p = self.inputs.pump_speed;
-        let dp_t = p.laminar_pressure;
-        let (fr, dfr) = orifice(x[PP] - x[PS], dp_t);
+        let lam = &self.k.laminar;
+        let (fr, dfr) = orifice_with::<D>(x[PP] - x[PS], lam);
         let g_r = self.opening() * p.valve_conductance;
         let (q_mp, dq_mp) = if self.modes.makeup_p {
-            let (f, df) = orifice(-x[PP], dp_t);
+            let (f, df) = orifice_with::<D>(-x[PP], lam);
             (p.makeup_conductance * f, -p.makeup_conductance * df)
         } else {
             (0.0, 0.0)
         };
         let (q_ms, dq_ms) = if self.modes.makeup_s {
-            let (f, df) = orifice(-x[PS], dp_t);
+            let (f, df) = orifice_with::<D>(-x[PS], lam);
             (p.makeup_conductance * f, -p.makeup_conductance * df)
         } else {
             (0.0, 0.0)
@@ -272,7 +331,7 @@ impl Model {
         };
         Flows {
             q_p: w_p * disp,
-            dq_p_dt: w_p * dot(&dy, &q),
+            dq_p_dt: w_p * disp_rate,
             disp,
             q_r: g_r * fr,
             dq_r: g_r * dfr,
@@ -386,7 +445,7 @@ impl HybridSystem<NX, NQ, NE> for Model {
 
     fn rhs(&self, t: f64, x: &Vector<NX>) -> (Vector<NX>, Vector<NQ>) {
         let p = &self.params;
-        let f = self.flows(t, x);
+        let f = self.flows_with::<false>(t, x);
         let m = self.inputs.load_torque;
         let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
         let de = Vector::<NQ>::from([
@@ -402,7 +461,7 @@ impl HybridSystem<NX, NQ, NE> for Model {
     }
 
     fn rhs_x(&self, t: f64, x: &Vector<NX>) -> Vector<NX> {
-        self.state_rates(&self.flows(t, x), x)
+        self.state_rates(&self.flows_with::<false>(t, x), x)
     }
 
     fn jacobian(&self, t: f64, x: &Vector<NX>) -> Jacobian<NX, NQ> {

@@ -567,7 +567,8 @@ impl Simulation {
         if x[model::WS] < 0.0 {
             return Err("the motor turns backwards".into());
         }
-        if self.model.k != model::Coefficients::of(&self.model.params) {
+        let m = &self.model;
+        if m.k != model::Coefficients::of(&m.params, &m.inputs, &m.valves) {
             return Err("the derived coefficients disagree with the parameters".into());
         }
         self.integrator

@@ -294,12 +294,22 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     }
 
     /// The weighted RMS norm of a state error over a step from x0 to x1.
-    fn error_norm(&self, x0: &Vector<N>, x1: &Vector<N>, e: &Vector<N>) -> f64 {
-        let mut s = 0.0;
+    /// The weighted RMS norms of two state errors over a step from x0 to
+    /// x1 (the weights computed once for both).
+    fn error_norms(
+        &self,
+        x0: &Vector<N>,
+        x1: &Vector<N>,
+        e1: &Vector<N>,
+        e2: &Vector<N>,
+    ) -> (f64, f64) {
+        let (mut s1, mut s2) = (0.0, 0.0);
         for i in 0..N {
-            s += (e[i] / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()))).powi(2);
+            let w = 1.0 / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()));
+            s1 += (e1[i] * w).powi(2);
+            s2 += (e2[i] * w).powi(2);
         }
-        (s / N as f64).sqrt()
+        ((s1 / N as f64).sqrt(), (s2 / N as f64).sqrt())
     }
 
     fn initial_step<S, const M: usize>(&self, sys: &S, span: f64) -> f64
@@ -412,11 +422,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
                 let mid = r.dense.x_at(&x0, &r.x, 0.5);
                 let herm = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
-                let err = self.error_norm(&x0, &r.x, &r.err_x).max(self.error_norm(
-                    &x0,
-                    &r.x,
-                    &(mid - herm),
-                ));
+                let (err_step, err_dense) = self.error_norms(&x0, &r.x, &r.err_x, &(mid - herm));
+                let err = err_step.max(err_dense);
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let fac = if err.is_finite() {
                     (err.sqrt().sqrt() / 0.9).clamp(1.0 / 6.0, 5.0)

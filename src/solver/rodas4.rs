@@ -136,46 +136,52 @@ where
 }
 
 /// LU decomposition with partial pivoting of a small fixed-size matrix,
-/// on the stack.
+/// on the stack, in plain arrays (so the fixed loop bounds let the compiler
+/// drop the index checks).
 struct Lu<const N: usize> {
-    lu: SMatrix<f64, N, N>,
+    /// Row i of L (below the diagonal) and U (on and above it).
+    lu: [[f64; N]; N],
     perm: [usize; N],
     /// Reciprocals of the pivots: six solves a step multiply instead of divide.
     inv_diag: [f64; N],
 }
 
 impl<const N: usize> Lu<N> {
-    fn new(mut a: SMatrix<f64, N, N>) -> Option<Self> {
+    fn new(m: SMatrix<f64, N, N>) -> Option<Self> {
+        let mut a = [[0.0; N]; N];
+        for (i, row) in a.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = m[(i, j)];
+            }
+        }
         let mut perm = [0usize; N];
         for (i, p) in perm.iter_mut().enumerate() {
             *p = i;
         }
+        let mut inv_diag = [0.0; N];
         for k in 0..N {
             let mut piv = k;
             for i in k + 1..N {
-                if a[(i, k)].abs() > a[(piv, k)].abs() {
+                if a[i][k].abs() > a[piv][k].abs() {
                     piv = i;
                 }
             }
-            let d = a[(piv, k)];
+            let d = a[piv][k];
             if d == 0.0 || !d.is_finite() {
                 return None;
             }
-            if piv != k {
-                a.swap_rows(piv, k);
-                perm.swap(piv, k);
-            }
-            for i in k + 1..N {
-                let l = a[(i, k)] / d;
-                a[(i, k)] = l;
+            a.swap(piv, k);
+            perm.swap(piv, k);
+            let inv = 1.0 / d;
+            inv_diag[k] = inv;
+            let pivot_row = a[k];
+            for row in a.iter_mut().skip(k + 1) {
+                let l = row[k] * inv;
+                row[k] = l;
                 for j in k + 1..N {
-                    a[(i, j)] -= l * a[(k, j)];
+                    row[j] -= l * pivot_row[j];
                 }
             }
-        }
-        let mut inv_diag = [0.0; N];
-        for (k, d) in inv_diag.iter_mut().enumerate() {
-            *d = 1.0 / a[(k, k)];
         }
         Some(Lu {
             lu: a,
@@ -185,21 +191,15 @@ impl<const N: usize> Lu<N> {
     }
 
     fn solve(&self, b: Vector<N>) -> Vector<N> {
-        let mut y = Vector::<N>::zeros();
+        let mut y = [0.0; N];
         for i in 0..N {
-            let mut s = b[self.perm[i]];
-            for j in 0..i {
-                s -= self.lu[(i, j)] * y[j];
-            }
-            y[i] = s;
+            let s: f64 = self.lu[i][..i].iter().zip(&y[..i]).map(|(l, v)| l * v).sum();
+            y[i] = b[self.perm[i]] - s;
         }
         for i in (0..N).rev() {
-            let mut s = y[i];
-            for j in i + 1..N {
-                s -= self.lu[(i, j)] * y[j];
-            }
-            y[i] = s * self.inv_diag[i];
+            let s: f64 = self.lu[i][i + 1..].iter().zip(&y[i + 1..]).map(|(u, v)| u * v).sum();
+            y[i] = (y[i] - s) * self.inv_diag[i];
         }
-        y
+        Vector::<N>::from(y)
     }
 }
