@@ -446,21 +446,33 @@ pub unsafe extern "C" fn fmi2DoStep(
                 }
                 fmi2OK
             }
-            Err(f) if f.kind == FailureKind::Integration => {
-                // The state is kept at the last communication point; the
-                // importer may restore a saved state or reset.
-                inst.state = State::StepFailed;
-                inst.fail(
-                    fmi2Discard,
-                    &format!(
-                        "fmi2DoStep from t = {currentCommunicationPoint} by {communicationStepSize}: {} (the integrator reached t = {}); the state is kept at t = {}",
-                        f.reason, f.time_reached, inst.sim.time
-                    ),
-                )
-            }
-            Err(f) => inst.fail(fmi2Error, &format!("fmi2DoStep: {}", f.reason)),
+            Err(f) => step_failed(inst, f, currentCommunicationPoint, communicationStepSize),
         }
     })
+}
+
+#[cold]
+#[inline(never)]
+fn step_failed(
+    inst: &mut Instance,
+    f: crate::simulation::StepFailure,
+    t: f64,
+    h: f64,
+) -> fmi2Status {
+    if f.kind == FailureKind::Integration {
+        // The state is kept at the last communication point; the importer
+        // may restore a saved state or reset.
+        inst.state = State::StepFailed;
+        inst.fail(
+            fmi2Discard,
+            &format!(
+                "fmi2DoStep from t = {t} by {h}: {} (the integrator reached t = {}); the state is kept at t = {}",
+                f.reason, f.time_reached, inst.sim.time
+            ),
+        )
+    } else {
+        inst.fail(fmi2Error, &format!("fmi2DoStep: {}", f.reason))
+    }
 }
 
 #[no_mangle]

@@ -617,46 +617,58 @@ impl Simulation {
     /// Advance from the communication point `t` by `h`. On failure the
     /// state before the call is kept, and the time the integrator reached
     /// is reported.
+    #[inline]
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
-        let refuse = |reason: String, time_reached: f64| StepFailure {
+        let t_end = t + h;
+        // One comparison chain for the common case; the reasons are worked
+        // out only for a refused call.
+        let fine = h > 0.0
+            && h.is_finite()
+            && (t - self.time).abs() <= 1e-9 * self.time.abs().max(1.0)
+            && t_end > self.time;
+        if !fine {
+            return Err(self.refusal(t, h));
+        }
+        // The common case: nothing set since the last step, and the
+        // integrator's last step already covers the new point.
+        if !self.inputs_touched && t_end <= self.integrator.t {
+            self.events.count = 0;
+            self.time = t_end;
+            self.sampled = false;
+            return Ok(());
+        }
+        self.integrate_to(t_end)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn refusal(&self, t: f64, h: f64) -> StepFailure {
+        let reason = if !(h.is_finite() && h > 0.0) {
+            format!("communication step {h} must be positive and finite")
+        } else if !t.is_finite() || (t - self.time).abs() > 1e-9 * self.time.abs().max(1.0) {
+            format!(
+                "communication point {t} does not match the FMU's time {}",
+                self.time
+            )
+        } else {
+            format!("step {h} is too small to advance from t = {t}")
+        };
+        StepFailure {
             kind: FailureKind::Refused,
             reason,
-            time_reached,
-        };
-        if !(h.is_finite() && h > 0.0) {
-            return Err(refuse(
-                format!("communication step {h} must be positive and finite"),
-                self.time,
-            ));
+            time_reached: self.time,
         }
-        if !t.is_finite() || (t - self.time).abs() > 1e-9 * self.time.abs().max(1.0) {
-            return Err(refuse(
-                format!(
-                    "communication point {t} does not match the FMU's time {}",
-                    self.time
-                ),
-                self.time,
-            ));
-        }
-        let t_end = t + h;
-        if t_end <= self.time {
-            return Err(refuse(
-                format!("step {h} is too small to advance from t = {t}"),
-                self.time,
-            ));
-        }
-        let fail = |reason: String, time_reached: f64| StepFailure {
-            kind: FailureKind::Integration,
-            reason,
-            time_reached,
-        };
+    }
+
+    #[inline(never)]
+    fn integrate_to(&mut self, t_end: f64) -> Result<(), StepFailure> {
         self.sync_inputs();
         self.events.count = 0;
         let events = &mut self.events;
         let r = self
             .integrator
             .advance_to(&mut self.model, t_end, |k, te| events.push(k, te));
-        let failure = match r {
+        let (reason, reached) = match r {
             Ok(()) => {
                 // Accepted steps are finite (checked in the integrator), and
                 // so is their continuous output; GetReal checks again.
@@ -664,18 +676,22 @@ impl Simulation {
                 self.sampled = false;
                 return Ok(());
             }
-            Err(SolverError::TooManySteps { t }) => fail(
+            Err(SolverError::TooManySteps { t }) => (
                 format!(
                     "the step needs more than max_internal_steps = {} internal steps",
                     self.model.params.max_internal_steps
                 ),
                 t,
             ),
-            Err(e) => fail(e.to_string(), e.time()),
+            Err(e) => (e.to_string(), e.time()),
         };
         // Keep the state at the communication point; start over from it.
         self.restart_here();
-        Err(failure)
+        Err(StepFailure {
+            kind: FailureKind::Integration,
+            reason,
+            time_reached: reached,
+        })
     }
 }
 

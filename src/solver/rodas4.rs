@@ -193,11 +193,19 @@ impl<const N: usize> Lu<N> {
     fn solve(&self, b: Vector<N>) -> Vector<N> {
         let mut y = [0.0; N];
         for i in 0..N {
-            let s: f64 = self.lu[i][..i].iter().zip(&y[..i]).map(|(l, v)| l * v).sum();
+            let s: f64 = self.lu[i][..i]
+                .iter()
+                .zip(&y[..i])
+                .map(|(l, v)| l * v)
+                .sum();
             y[i] = b[self.perm[i]] - s;
         }
         for i in (0..N).rev() {
-            let s: f64 = self.lu[i][i + 1..].iter().zip(&y[i + 1..]).map(|(u, v)| u * v).sum();
+            let s: f64 = self.lu[i][i + 1..]
+                .iter()
+                .zip(&y[i + 1..])
+                .map(|(u, v)| u * v)
+                .sum();
             y[i] = (y[i] - s) * self.inv_diag[i];
         }
         Vector::<N>::from(y)
