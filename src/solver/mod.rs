@@ -4,10 +4,10 @@
 //!
 //! The solver knows nothing of the physics. A system has `N` implicit states
 //! `x`, `Q` quadratures `q` (components whose derivative depends on `t` and
-//! `x` only: they ride along explicitly and never enlarge the linear solve)
-//! and `M` event indicators whose sign the current discrete mode says must
-//! not change. Everything lives in fixed-size nalgebra arrays: a step
-//! allocates nothing.
+//! `x` only: they are integrated over each accepted step's continuous
+//! output and never enter the Rosenbrock stages) and `M` event indicators
+//! whose sign the current discrete mode says must not change. Everything
+//! lives in fixed-size nalgebra arrays: a step allocates nothing.
 
 mod rodas4;
 
@@ -16,7 +16,9 @@ pub use rodas4::Dense;
 
 pub type Vector<const N: usize> = SVector<f64, N>;
 
-/// Partial derivatives of the right-hand side at (t, x).
+/// Partial derivatives of the right-hand side at (t, x). The integrator
+/// uses the state rows; the quadrature rows serve the system's users (the
+/// Model Exchange directional derivatives).
 #[derive(Clone, Copy, Debug)]
 pub struct Jacobian<const N: usize, const Q: usize> {
     pub fx_x: SMatrix<f64, N, N>,
