@@ -149,13 +149,7 @@ impl Simulation {
         seed: &[f64],
         out: &mut [f64],
     ) -> Result<(), String> {
-        self.sync_inputs();
-        self.sample_now();
-        let ahead = self.model.modes;
-        self.model.modes = self.modes;
-        let r = self.directional_in_modes(unknowns, knowns, seed, out);
-        self.model.modes = ahead;
-        r
+        self.at_time(|s| s.directional_in_modes(unknowns, knowns, seed, out))
     }
 
     fn directional_in_modes(

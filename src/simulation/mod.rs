@@ -262,25 +262,26 @@ impl Simulation {
         self.integrator.reset(self.time, self.x, self.q, self.modes);
     }
 
-    /// The locals (state derivatives) at the communication time.
-    pub fn locals(&mut self) -> Locals {
+    /// Runs `f` on the simulation as it stands at the communication time:
+    /// inputs applied, state sampled, and the model in the modes of that
+    /// time (its own modes are those where the integrator has reached).
+    pub(crate) fn at_time<R>(&mut self, f: impl FnOnce(&Self) -> R) -> R {
         self.sync_inputs();
         self.sample_now();
         let ahead = self.model.modes;
         self.model.modes = self.modes;
-        let l = self.model.locals(self.time, &self.x);
+        let r = f(self);
         self.model.modes = ahead;
-        l
+        r
+    }
+
+    /// The locals (state derivatives) at the communication time.
+    pub fn locals(&mut self) -> Locals {
+        self.at_time(|s| s.model.locals(s.time, &s.x))
     }
 
     pub fn outputs(&mut self) -> Outputs {
-        self.sync_inputs();
-        self.sample_now();
-        // The model's own modes are those where the integrator has reached.
-        let ahead = self.model.modes;
-        self.model.modes = self.modes;
-        let mut out = self.model.outputs(self.time, &self.x, &self.q);
-        self.model.modes = ahead;
+        let mut out = self.at_time(|s| s.model.outputs(s.time, &s.x, &s.q));
         let st = self.integrator.stats;
         let count = |n: u64| i32::try_from(n).unwrap_or(i32::MAX);
         out.solver_steps = count(st.steps + st.rejected);
@@ -288,16 +289,6 @@ impl Simulation {
         out.solver_jacobian_evaluations = count(st.jacobian_evals);
         out.solver_events = count(st.events);
         out
-    }
-
-    pub fn get_real(&mut self, vr: u32) -> Option<f64> {
-        let v = variable(vr)?;
-        match v.causality {
-            Causality::Parameter => self.model.params.real(vr),
-            Causality::Input => self.pending.real(vr),
-            Causality::Output => self.outputs().real(vr),
-            Causality::Local => self.locals().real(vr),
-        }
     }
 
     pub fn get_boolean(&mut self, vr: u32) -> Option<bool> {
@@ -364,23 +355,39 @@ impl Simulation {
     /// Checks a Real against the table's declared bounds. Parameters out of
     /// range are refused (no physical meaning); inputs are clamped with a
     /// warning, as a master's extrapolated signal may overshoot a bound.
-    pub fn set_real(&mut self, vr: u32, value: f64) -> Result<Taken, String> {
+    /// The variable behind `vr`, if it is one of type `ty`.
+    fn typed(vr: u32, ty: VarType) -> Result<&'static crate::variables::Variable, String> {
         let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
-        if v.var_type != VarType::Real {
-            return Err(format!("{} (value reference {vr}) is not a Real", v.name));
-        }
-        if !value.is_finite() {
+        if v.var_type != ty {
+            let article = if ty == VarType::Integer { "an" } else { "a" };
             return Err(format!(
-                "{} = {value} is not a finite number; value kept",
+                "{} (value reference {vr}) is not {article} {ty:?}",
                 v.name
             ));
         }
+        Ok(v)
+    }
+
+    /// Refuses a parameter once initialised: all are fixed.
+    fn not_fixed(&self, v: &crate::variables::Variable) -> Result<(), String> {
         if v.causality == Causality::Parameter && self.initialized {
             return Err(format!(
                 "{} is a fixed parameter and cannot change after initialisation",
                 v.name
             ));
         }
+        Ok(())
+    }
+
+    pub fn set_real(&mut self, vr: u32, value: f64) -> Result<Taken, String> {
+        let v = Self::typed(vr, VarType::Real)?;
+        if !value.is_finite() {
+            return Err(format!(
+                "{} = {value} is not a finite number; value kept",
+                v.name
+            ));
+        }
+        self.not_fixed(v)?;
         let mut taken = Taken::Exactly;
         let mut value = value;
         let below = value < v.min || (v.positive && value <= v.min);
@@ -442,19 +449,8 @@ impl Simulation {
     }
 
     pub fn set_integer(&mut self, vr: u32, value: i32) -> Result<Taken, String> {
-        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
-        if v.var_type != VarType::Integer {
-            return Err(format!(
-                "{} (value reference {vr}) is not an Integer",
-                v.name
-            ));
-        }
-        if v.causality == Causality::Parameter && self.initialized {
-            return Err(format!(
-                "{} is a fixed parameter and cannot change after initialisation",
-                v.name
-            ));
-        }
+        let v = Self::typed(vr, VarType::Integer)?;
+        self.not_fixed(v)?;
         let x = value as f64;
         if x < v.min || x > v.max {
             return Err(format!(
@@ -583,19 +579,8 @@ impl Simulation {
     }
 
     pub fn set_boolean(&mut self, vr: u32, value: bool) -> Result<Taken, String> {
-        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
-        if v.var_type != VarType::Boolean {
-            return Err(format!(
-                "{} (value reference {vr}) is not a Boolean",
-                v.name
-            ));
-        }
-        if v.causality == Causality::Parameter && self.initialized {
-            return Err(format!(
-                "{} is a fixed parameter and cannot change after initialisation",
-                v.name
-            ));
-        }
+        let v = Self::typed(vr, VarType::Boolean)?;
+        self.not_fixed(v)?;
         let slot = match v.causality {
             Causality::Output | Causality::Local => {
                 return Err(format!(
