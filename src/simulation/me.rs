@@ -3,7 +3,7 @@
 
 use super::Simulation;
 use crate::model::{self, NE, NQ, NS, NU, NX};
-use crate::solver::{HybridSystem, Vector, Watch};
+use crate::solver::{HybridSystem, Vector};
 use crate::variables::{vr, DERIVATIVE_VRS, STATE_VRS};
 
 /// Nominal magnitudes of the states, so that states divided by them are of
@@ -102,11 +102,7 @@ impl Simulation {
             // The indicators are affine in the state: this is their rate.
             let rate = self.model.indicators(self.time, &(self.x + dx)) - g;
             let w = self.model.watch();
-            let side = |k: usize| match w[k] {
-                Watch::Rising => 1.0,
-                Watch::Falling => -1.0,
-                Watch::Off => 0.0,
-            };
+            let side = |k: usize| w[k].sign();
             let Some(k) = (0..NE).find(|&k| {
                 let (sg, sr) = (side(k) * g[k], side(k) * rate[k]);
                 !switched[k] && (sg > DEADBAND || (sg > -NEAR && sr > 0.0))
@@ -129,14 +125,7 @@ impl Simulation {
         self.sync_inputs();
         let g = self.model.indicators(self.time, &self.x);
         let w = self.model.watch();
-        (0..NE).any(|k| {
-            let s = match w[k] {
-                Watch::Rising => 1.0,
-                Watch::Falling => -1.0,
-                Watch::Off => 0.0,
-            };
-            s * g[k] > 1e-9
-        })
+        (0..NE).any(|k| w[k].sign() * g[k] > 1e-9)
     }
 
     /// fmi2GetDirectionalDerivative: the analytic Jacobian of derivatives,

@@ -38,7 +38,9 @@ pub enum Watch {
 }
 
 impl Watch {
-    fn sign(self) -> f64 {
+    /// +1 for Rising, -1 for Falling, 0 for Off: the indicator times this
+    /// is positive on the forbidden side.
+    pub fn sign(self) -> f64 {
         match self {
             Watch::Rising => 1.0,
             Watch::Falling => -1.0,
