@@ -3,7 +3,7 @@
 
 use super::Simulation;
 use crate::model::{self, NE, NQ, NS, NU, NX};
-use crate::solver::{HybridSystem, Vector};
+use crate::solver::{HybridSystem, Vector, DEADBAND};
 use crate::variables::{vr, DERIVATIVE_VRS, STATE_VRS};
 
 /// Nominal magnitudes of the states, so that states divided by them are of
@@ -87,7 +87,6 @@ impl Simulation {
     /// moving towards its forbidden side counts as crossed.
     pub fn update_discrete_states(&mut self) -> Result<EventUpdate, String> {
         const NEAR: f64 = 1e-7;
-        const DEADBAND: f64 = 1e-9;
         self.sync_inputs();
         if self.pending != self.model.inputs {
             // The discrete inputs held since continuous-time mode.
@@ -125,7 +124,7 @@ impl Simulation {
         self.sync_inputs();
         let g = self.model.indicators(self.time, &self.x);
         let w = self.model.watch();
-        (0..NE).any(|k| w[k].sign() * g[k] > 1e-9)
+        (0..NE).any(|k| w[k].sign() * g[k] > DEADBAND)
     }
 
     /// fmi2GetDirectionalDerivative: the analytic Jacobian of derivatives,

@@ -180,7 +180,7 @@ pub struct Sample<const N: usize, const Q: usize, Mo> {
 /// Indicator values below this (they are of order one) count as zero when
 /// deciding whether a freshly switched mode is already inconsistent, so a
 /// mode switched at a located root is not switched straight back.
-const DEADBAND: f64 = 1e-9;
+pub const DEADBAND: f64 = 1e-9;
 const MAX_SWITCHES_AT_ONE_TIME: u32 = 16;
 
 impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
