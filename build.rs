@@ -11,9 +11,4 @@ fn main() {
     };
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR").unwrap());
     std::fs::write(out.join("variables.rs"), table.rust_source()).unwrap();
-    std::fs::write(
-        out.join("modelDescription.xml"),
-        table.model_description_xml(),
-    )
-    .unwrap();
 }

@@ -8,7 +8,7 @@ use dht::variables::vr;
 fn main() {
     let dir = std::path::PathBuf::from(std::env::args().nth(1).expect("output directory"));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut sim = Simulation::new();
+    let mut sim = Simulation::new(0);
     sim.set_real(vr::PUMP_SPEED, 151.42476590302803).unwrap();
     sim.initialize().unwrap();
     for k in 0..30 {

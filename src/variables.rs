@@ -3,15 +3,21 @@
 
 include!(concat!(env!("OUT_DIR"), "/variables.rs"));
 
-/// The modelDescription.xml that belongs to this binary.
-pub const MODEL_DESCRIPTION_XML: &str =
-    include_str!(concat!(env!("OUT_DIR"), "/modelDescription.xml"));
-
 pub fn variable(vr: u32) -> Option<&'static Variable> {
     // Value references are 1-based positions in the table.
     let v = VARIABLES.get((vr as usize).checked_sub(1)?)?;
     debug_assert_eq!(v.vr, vr);
     Some(v)
+}
+
+/// The variable with value reference `vr`, if model `MODELS[model]` has it.
+pub fn variable_in(model: usize, vr: u32) -> Option<&'static Variable> {
+    variable(vr).filter(|v| v.in_model(model))
+}
+
+/// The index in `MODELS` of the model with this GUID.
+pub fn model_by_guid(guid: &str) -> Option<usize> {
+    MODELS.iter().position(|m| m.guid == guid)
 }
 
 pub fn variable_by_name(name: &str) -> Option<&'static Variable> {

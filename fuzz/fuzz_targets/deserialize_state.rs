@@ -6,18 +6,22 @@
 #![no_main]
 
 use dht::fmi2::state::{check, deserialize, seal, serialize};
+use dht::variables::MODELS;
 use libfuzzer_sys::fuzz_target;
 
-fn accepted(blob: &[u8]) {
-    if let Ok(snap) = deserialize(blob) {
+fn accepted(blob: &[u8], model: usize) {
+    if let Ok(snap) = deserialize(blob, model) {
         check(&snap).expect("an accepted state passes its checks");
-        let again =
-            deserialize(&serialize(&snap).unwrap()).expect("a re-serialized state is accepted");
+        let again = deserialize(&serialize(&snap).unwrap(), model)
+            .expect("a re-serialized state is accepted");
         assert_eq!(again, snap);
     }
 }
 
 fuzz_target!(|data: &[u8]| {
-    accepted(data);
-    accepted(&seal(data));
+    // The first byte picks the instance's model (a valid blob starts with
+    // the magic, so it is model 0's; a sealed payload may be either's).
+    let model = data.first().map_or(0, |b| *b as usize % MODELS.len());
+    accepted(data, model);
+    accepted(&seal(data, MODELS[model].guid), model);
 });

@@ -5,7 +5,7 @@
 
 use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
-use dht::variables::{vr, GUID, VARIABLES};
+use dht::variables::{vr, MODELS, VARIABLES};
 use libfuzzer_sys::fuzz_target;
 
 
@@ -36,9 +36,10 @@ impl Bytes<'_> {
 fuzz_target!(|data: &[u8]| {
     let mut d = Bytes(data);
     let callbacks = fmi2CallbackFunctions::NONE;
-    let guid = std::ffi::CString::new(GUID).unwrap();
-    // The first byte picks the interface.
-    let kind = if d.u8().unwrap_or(0) & 1 == 0 {
+    // The first byte picks the interface and the model.
+    let first = d.u8().unwrap_or(0);
+    let guid = std::ffi::CString::new(MODELS[(first >> 1) as usize % MODELS.len()].guid).unwrap();
+    let kind = if first & 1 == 0 {
         fmi2CoSimulation
     } else {
         fmi2ModelExchange

@@ -12,7 +12,7 @@ use super::state::{self, Snapshot};
 use super::types::*;
 use super::{barrier, guarded, log_to, Instance, State, ANY, CONFIGURING, INITIALIZED, ME_RUNNING};
 use crate::simulation::{FailureKind, Taken};
-use crate::variables::GUID;
+use crate::variables::{model_by_guid, MODELS};
 use std::ffi::{CStr, CString};
 use std::os::raw::c_char;
 
@@ -103,20 +103,25 @@ pub unsafe extern "C" fn fmi2Instantiate(
                 "fmi2Instantiate: fmuType {fmuType} is neither Model Exchange (0) nor Co-Simulation (1)"
             ));
         }
-        match text(fmuGUID) {
-            Some(g) if g == GUID => {}
-            g => {
-                return refuse(&format!(
-                    "fmi2Instantiate: GUID {} does not match this binary's {GUID}; was the FMU rebuilt without its modelDescription.xml?",
-                    g.unwrap_or_else(|| "(NULL)".into())
-                ))
-            }
-        }
+        // One binary serves every model of the table; the GUID says which.
+        let guid = text(fmuGUID);
+        let Some(model_index) = guid.as_deref().and_then(model_by_guid) else {
+            let known: Vec<String> = MODELS
+                .iter()
+                .map(|m| format!("{} {}", m.identifier, m.guid))
+                .collect();
+            return refuse(&format!(
+                "fmi2Instantiate: GUID {} is not one of this binary's ({}); was the FMU rebuilt without its modelDescription.xml?",
+                guid.unwrap_or_else(|| "(NULL)".into()),
+                known.join(", ")
+            ));
+        };
         let inst = Box::new(Instance::new(
             cname,
             &callbacks,
             loggingOn != fmi2False,
             fmuType == fmi2ModelExchange,
+            model_index,
         ));
         Box::into_raw(inst) as fmi2Component
     })
@@ -240,7 +245,7 @@ pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
 pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
     guarded(c, "fmi2Reset", ANY, |inst| {
         let me = inst.sim.model_exchange;
-        inst.sim = crate::simulation::Simulation::new();
+        inst.sim = crate::simulation::Simulation::new(inst.sim.model_index);
         inst.sim.model_exchange = me;
         inst.state = State::Instantiated;
         inst.last_successful_time = 0.0;
@@ -714,7 +719,7 @@ pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
         let Some(bytes) = slice(buffer as *const u8, size) else {
             return null_array(inst, "fmi2DeSerializeFMUstate");
         };
-        match state::deserialize(bytes) {
+        match state::deserialize(bytes, inst.sim.model_index) {
             Ok(snap) => {
                 let mut slot = *s as *mut Snapshot;
                 inst.keep_state(&mut slot, snap);

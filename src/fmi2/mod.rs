@@ -84,8 +84,9 @@ impl Instance {
         callbacks: &fmi2CallbackFunctions,
         logging_on: bool,
         model_exchange: bool,
+        model_index: usize,
     ) -> Self {
-        let mut sim = Simulation::new();
+        let mut sim = Simulation::new(model_index);
         sim.model_exchange = model_exchange;
         Instance {
             name,
@@ -322,6 +323,7 @@ mod tests {
             &callbacks,
             false,
             false,
+            0,
         )))
     }
 

@@ -1,7 +1,7 @@
 //! FMU states: snapshots of an instance, kept by the instance that made
 //! them, and their serialized form.
 //!
-//! The serialized form is `MAGIC`, the format version (u32 LE), the GUID
+//! The serialized form is `MAGIC`, the format version (u32 LE), the model's GUID
 //! (u32 LE length and bytes), the payload length (u64 LE), the payload
 //! (postcard of `Snapshot`) and an FNV-1a 64 checksum (u64 LE) of all that
 //! precedes it. A blob is refused, with the reason, if any part is off, and
@@ -9,7 +9,7 @@
 
 use super::State;
 use crate::simulation::Simulation;
-use crate::variables::GUID;
+use crate::variables::MODELS;
 use serde::{Deserialize, Serialize};
 
 pub const MAGIC: &[u8; 8] = b"DHTSTATE";
@@ -35,16 +35,20 @@ fn fnv1a_64(data: &[u8]) -> u64 {
 pub fn serialize(s: &Snapshot) -> Result<Vec<u8>, String> {
     let payload =
         postcard::to_allocvec(s).map_err(|e| format!("cannot encode the FMU state: {e}"))?;
-    Ok(seal(&payload))
+    let guid = MODELS
+        .get(s.sim.model_index)
+        .ok_or("the FMU state names no model")?
+        .guid;
+    Ok(seal(&payload, guid))
 }
 
-/// Wraps an encoded payload in the header and checksum.
-pub fn seal(payload: &[u8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(payload.len() + GUID.len() + 40);
+/// Wraps an encoded payload in the header (with `guid`) and checksum.
+pub fn seal(payload: &[u8], guid: &str) -> Vec<u8> {
+    let mut out = Vec::with_capacity(payload.len() + guid.len() + 40);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    out.extend_from_slice(&(GUID.len() as u32).to_le_bytes());
-    out.extend_from_slice(GUID.as_bytes());
+    out.extend_from_slice(&(guid.len() as u32).to_le_bytes());
+    out.extend_from_slice(guid.as_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     out.extend_from_slice(payload);
     let sum = fnv1a_64(&out);
@@ -82,7 +86,9 @@ impl<'a> Reader<'a> {
     }
 }
 
-pub fn deserialize(data: &[u8]) -> Result<Snapshot, String> {
+/// Decodes a state for an instance of model `MODELS[model_index]`.
+pub fn deserialize(data: &[u8], model_index: usize) -> Result<Snapshot, String> {
+    let own = MODELS.get(model_index).ok_or("no such model")?.guid;
     let mut r = Reader { data, at: 0 };
     if r.take(MAGIC.len(), "header")? != MAGIC {
         return Err("not a serialized state of this FMU (bad header)".into());
@@ -98,9 +104,9 @@ pub fn deserialize(data: &[u8]) -> Result<Snapshot, String> {
         return Err(format!("GUID length {n} is implausible"));
     }
     let guid = r.take(n, "GUID")?;
-    if guid != GUID.as_bytes() {
+    if guid != own.as_bytes() {
         return Err(format!(
-            "the state belongs to another model (GUID {}, this FMU is {GUID})",
+            "the state belongs to another model (GUID {}, this FMU is {own})",
             String::from_utf8_lossy(guid)
         ));
     }
@@ -122,6 +128,9 @@ pub fn deserialize(data: &[u8]) -> Result<Snapshot, String> {
         postcard::take_from_bytes(payload).map_err(|e| format!("payload does not decode: {e}"))?;
     if !rest.is_empty() {
         return Err("payload has trailing bytes".into());
+    }
+    if snap.sim.model_index != model_index {
+        return Err("the state belongs to another model (its payload says so)".into());
     }
     check(&snap)?;
     Ok(snap)
@@ -165,7 +174,7 @@ mod tests {
     use crate::variables::vr;
 
     fn running() -> Snapshot {
-        let mut sim = Simulation::new();
+        let mut sim = Simulation::new(0);
         sim.set_real(vr::PUMP_SPEED, 151.42476590302803).unwrap();
         sim.initialize().unwrap();
         for k in 0..50 {
@@ -181,7 +190,7 @@ mod tests {
     #[test]
     fn a_state_round_trips_exactly() {
         let s = running();
-        let back = deserialize(&serialize(&s).unwrap()).unwrap();
+        let back = deserialize(&serialize(&s).unwrap(), 0).unwrap();
         assert_eq!(back, s);
         // And continues identically.
         let (mut a, mut b) = (s.sim, back.sim);
@@ -193,7 +202,7 @@ mod tests {
     }
 
     fn refused(s: &Snapshot, why: &str) {
-        let e = deserialize(&serialize(s).unwrap()).unwrap_err();
+        let e = deserialize(&serialize(s).unwrap(), 0).unwrap_err();
         assert!(e.contains(why), "{e}");
     }
 

@@ -59,8 +59,65 @@ pub struct Modes {
     pub makeup_s: bool,
 }
 
-/// The on/off valve positions y_i in closed form: with the commands s_i
-/// constant since `t_ref`, y_i(t) = s_i + (y_i(t_ref) - s_i) exp(-(t - t_ref)/T_v).
+/// Which pump feeds the pump line; everything downstream is one code.
+///
+/// Either pump is a set of up to four displacement elements: element i adds
+/// y_i q_i to the displacement, and its position y_i lags its command s_i
+/// with the pump's time constant. The digital pump's elements are the four
+/// gear pumps behind their on/off valves (s_i in {0, 1}, T_v); the variable
+/// pump is one element, the swash plate (s in [0, 1], D_max, T_d).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Pump {
+    /// Four switched fixed-displacement gear pumps (DigitalHydrostaticTransmission).
+    Switched,
+    /// One variable-displacement axial piston pump (HydrostaticTransmission).
+    Variable,
+}
+
+impl Pump {
+    /// The pump of the FMU with this model identifier.
+    pub fn of_model(identifier: &str) -> Option<Pump> {
+        match identifier {
+            "DigitalHydrostaticTransmission" => Some(Pump::Switched),
+            "HydrostaticTransmission" => Some(Pump::Variable),
+            _ => None,
+        }
+    }
+
+    /// The elements' commands s_i.
+    pub fn commands(self, i: &Inputs) -> [f64; 4] {
+        match self {
+            Pump::Switched => {
+                [i.pump1_on, i.pump2_on, i.pump3_on, i.pump4_on].map(|b| if b { 1.0 } else { 0.0 })
+            }
+            Pump::Variable => [i.displacement_command.clamp(0.0, 1.0), 0.0, 0.0, 0.0],
+        }
+    }
+
+    /// The elements' displacements q_i.
+    pub fn displacements(self, p: &Parameters) -> [f64; 4] {
+        match self {
+            Pump::Switched => [
+                p.pump1_displacement,
+                p.pump2_displacement,
+                p.pump3_displacement,
+                p.pump4_displacement,
+            ],
+            Pump::Variable => [p.max_displacement, 0.0, 0.0, 0.0],
+        }
+    }
+
+    /// The time constant of the elements' lag (0: they follow at once).
+    pub fn time_constant(self, p: &Parameters) -> f64 {
+        match self {
+            Pump::Switched => p.switching_time_constant,
+            Pump::Variable => p.displacement_time_constant,
+        }
+    }
+}
+
+/// The displacement elements' positions y_i in closed form: with the commands
+/// s_i constant since `t_ref`, y_i(t) = s_i + (y_i(t_ref) - s_i) exp(-(t - t_ref)/T).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Valves {
     pub y_ref: [f64; 4],
@@ -113,6 +170,7 @@ fn orifice_with<const D: bool>(x: f64, l: &Laminar) -> (f64, f64) {
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Model {
+    pub pump: Pump,
     pub params: Parameters,
     pub inputs: Inputs,
     pub modes: Modes,
@@ -130,7 +188,11 @@ pub struct Coefficients {
     pub inv_c_s: f64,
     pub inv_inertia: f64,
     pub inv_t_z: f64,
-    /// The commanded displacement sum(s_i q_i), and whether every valve
+    /// The pump's element commands s_i, displacements q_i and lag time constant.
+    pub commands: [f64; 4],
+    pub displacements: [f64; 4],
+    pub lag: f64,
+    /// The commanded displacement sum(s_i q_i), and whether every element
     /// already sits at its command (then y_i = s_i and no exp is needed).
     pub disp_commanded: f64,
     pub valves_settled: bool,
@@ -138,8 +200,9 @@ pub struct Coefficients {
 }
 
 impl Coefficients {
-    pub fn of(p: &Parameters, inputs: &Inputs, valves: &Valves) -> Self {
-        let s = commands(inputs);
+    pub fn of(pump: Pump, p: &Parameters, inputs: &Inputs, valves: &Valves) -> Self {
+        let s = pump.commands(inputs);
+        let q = pump.displacements(p);
         let c_p = p.pump_line_volume / p.bulk_modulus;
         let c_s = p.motor_line_volume / p.bulk_modulus;
         Coefficients {
@@ -153,15 +216,10 @@ impl Coefficients {
             } else {
                 0.0
             },
-            disp_commanded: dot(
-                &s,
-                &[
-                    p.pump1_displacement,
-                    p.pump2_displacement,
-                    p.pump3_displacement,
-                    p.pump4_displacement,
-                ],
-            ),
+            commands: s,
+            displacements: q,
+            lag: pump.time_constant(p),
+            disp_commanded: dot(&s, &q),
             valves_settled: valves.y_ref == s,
             laminar: Laminar::of(p.laminar_pressure),
         }
@@ -191,13 +249,14 @@ struct Flows {
 }
 
 impl Model {
-    pub fn new(params: Parameters, inputs: Inputs) -> Self {
+    pub fn new(pump: Pump, params: Parameters, inputs: Inputs) -> Self {
         let valves = Valves {
-            y_ref: commands(&inputs),
+            y_ref: pump.commands(&inputs),
             t_ref: 0.0,
         };
         Model {
-            k: Coefficients::of(&params, &inputs, &valves),
+            k: Coefficients::of(pump, &params, &inputs, &valves),
+            pump,
             params,
             inputs,
             modes: Modes::default(),
@@ -207,17 +266,7 @@ impl Model {
 
     /// Recompute the coefficients after the parameters changed.
     pub fn refresh(&mut self) {
-        self.k = Coefficients::of(&self.params, &self.inputs, &self.valves);
-    }
-
-    fn displacements(&self) -> [f64; 4] {
-        let p = &self.params;
-        [
-            p.pump1_displacement,
-            p.pump2_displacement,
-            p.pump3_displacement,
-            p.pump4_displacement,
-        ]
+        self.k = Coefficients::of(self.pump, &self.params, &self.inputs, &self.valves);
     }
 
     fn opening(&self) -> f64 {
@@ -228,10 +277,10 @@ impl Model {
         self.params.relief_inertial && self.params.relief_time_constant > 0.0
     }
 
-    /// Valve positions y_i and their rates at time t.
+    /// Element positions y_i and their rates at time t.
     pub fn valve_positions(&self, t: f64) -> ([f64; 4], [f64; 4]) {
-        let s = commands(&self.inputs);
-        let tv = self.params.switching_time_constant;
+        let s = self.k.commands;
+        let tv = self.k.lag;
         // Ideal switching; no valve still moving; or 40 time constants on,
         // where the remaining lag (e^-40 of a stroke) is below rounding.
         if tv <= 0.0 || self.valves.y_ref == s || t - self.valves.t_ref > 40.0 * tv {
@@ -248,8 +297,8 @@ impl Model {
         (y, dy)
     }
 
-    /// New inputs from time t on. The valve lag is re-referenced at t under
-    /// the old commands first, so y_i stays continuous.
+    /// New inputs from time t on. The elements' lag is re-referenced at t
+    /// under the old commands first, so y_i stays continuous.
     pub fn set_inputs(&mut self, t: f64, inputs: &Inputs) {
         let (y, _) = self.valve_positions(t);
         self.valves = Valves { y_ref: y, t_ref: t };
@@ -259,13 +308,14 @@ impl Model {
 
     /// The paper's initial state (MODEL.md item 8) at time t0, with y_i = s_i.
     pub fn initialize(&mut self, t0: f64) -> Vector<NX> {
+        self.refresh();
         self.valves = Valves {
-            y_ref: commands(&self.inputs),
+            y_ref: self.k.commands,
             t_ref: t0,
         };
         self.refresh();
         let (y, _) = self.valve_positions(t0);
-        let q_p0: f64 = self.inputs.pump_speed * dot(&y, &self.displacements());
+        let q_p0: f64 = self.inputs.pump_speed * dot(&y, &self.k.displacements);
         let g = self.opening() * self.params.valve_conductance;
         let p_o = self.params.relief_pressure;
         let p_p = if q_p0 <= 0.0 {
@@ -293,15 +343,14 @@ impl Model {
     #[inline]
     fn flows_with<const D: bool>(&self, t: f64, x: &Vector<NX>) -> Flows {
         let p = &self.params;
-        let settled = self.k.valves_settled
-            || p.switching_time_constant <= 0.0
-            || t - self.valves.t_ref > 40.0 * p.switching_time_constant;
+        let settled =
+            self.k.valves_settled || self.k.lag <= 0.0 || t - self.valves.t_ref > 40.0 * self.k.lag;
         let (disp, disp_rate) = if settled {
             (self.k.disp_commanded, 0.0)
         } else {
             let (y, dy) = self.valve_positions(t);
-            let q = self.displacements();
-            (dot(&y, &q), dot(&dy, &q))
+            let q = &self.k.displacements;
+            (dot(&y, q), dot(&dy, q))
         };
         let w_p = self.inputs.pump_speed;
         let lam = &self.k.laminar;
@@ -557,10 +606,6 @@ impl HybridSystem<NX, NQ, NE> for Model {
     }
 }
 
-fn commands(i: &Inputs) -> [f64; 4] {
-    [i.pump1_on, i.pump2_on, i.pump3_on, i.pump4_on].map(|b| if b { 1.0 } else { 0.0 })
-}
-
 fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -569,8 +614,14 @@ fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
 mod tests;
 
 /// Real inputs that enter the right-hand side smoothly, in the column order
-/// of [`Model::input_jacobian`]: pump_speed, valve_opening, load_torque.
-pub const NU: usize = 3;
+/// of [`Model::input_jacobian`] (a model without one has a zero column).
+pub const NU: usize = 4;
+pub const REAL_INPUTS: [u32; NU] = [
+    crate::variables::vr::PUMP_SPEED,
+    crate::variables::vr::VALVE_OPENING,
+    crate::variables::vr::LOAD_TORQUE,
+    crate::variables::vr::DISPLACEMENT_COMMAND,
+];
 /// Continuous states seen from outside (Model Exchange): x then the energies.
 pub const NS: usize = NX + NQ;
 
@@ -624,7 +675,23 @@ impl Model {
             b[(WS, 2)] = -1.0 / p.motor_inertia;
         }
         b[(NX + E_LOAD, 2)] = ws;
+        // displacement_command: through the lag it moves no derivative at
+        // once; an ideal actuator (T_d = 0) passes it straight to Q_p.
+        let dqp_ds = self.inputs.pump_speed * self.displacement_gain();
+        b[(PP, 3)] = dqp_ds / c_p;
+        b[(NX + E_PUMP, 3)] = pp * dqp_ds;
         b
+    }
+
+    /// d(displacement)/d(displacement_command) now: nonzero only for a
+    /// variable pump with an ideal actuator and a command inside [0, 1].
+    fn displacement_gain(&self) -> f64 {
+        let s = self.inputs.displacement_command;
+        if self.pump == Pump::Variable && self.k.lag <= 0.0 && (0.0..=1.0).contains(&s) {
+            self.params.max_displacement
+        } else {
+            0.0
+        }
     }
 
     /// The gradient of the Real output or local with value reference `vr`
@@ -651,7 +718,10 @@ impl Model {
                 gx[PP] = f.dq_z_dp;
                 gx[QZ] = f.dq_z_dqz;
             }
-            v::PUMP_FLOW => gu[0] = f.disp,
+            v::PUMP_FLOW => {
+                gu[0] = f.disp;
+                gu[3] = self.inputs.pump_speed * self.displacement_gain();
+            }
             v::VALVE_FLOW => {
                 gx[PP] = f.dq_r;
                 gx[PS] = -f.dq_r;
@@ -659,7 +729,10 @@ impl Model {
                     gu[1] = p.valve_conductance * orifice(x[PP] - x[PS], p.laminar_pressure).0;
                 }
             }
-            v::PUMP_TORQUE => gx[PP] = f.disp,
+            v::PUMP_TORQUE => {
+                gx[PP] = f.disp;
+                gu[3] = x[PP] * self.displacement_gain();
+            }
             v::MOTOR_TORQUE => gx[PS] = p.motor_displacement,
             v::E_PUMP => gx[NX + E_PUMP] = 1.0,
             v::E_LOAD => gx[NX + E_LOAD] = 1.0,

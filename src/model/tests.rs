@@ -6,7 +6,15 @@ fn paper_model() -> Model {
         pump_speed: 151.42476590302803,
         ..Inputs::default()
     };
-    Model::new(Parameters::default(), inputs)
+    Model::new(Pump::Switched, Parameters::default(), inputs)
+}
+
+fn variable_pump_model() -> Model {
+    let inputs = Inputs {
+        pump_speed: 151.42476590302803,
+        ..Inputs::for_model(1)
+    };
+    Model::new(Pump::Variable, Parameters::for_model(1), inputs)
 }
 
 /// A small deterministic generator, so the tests need no dependency.
@@ -67,16 +75,26 @@ fn random_state(r: &mut Lcg) -> Vector<NX> {
     ])
 }
 
+/// Either pump, so that every partial derivative is checked for both.
 fn random_model(r: &mut Lcg) -> Model {
-    let mut m = paper_model();
+    let mut m = if r.next() < 0.5 {
+        paper_model()
+    } else {
+        variable_pump_model()
+    };
     m.params.switching_time_constant = if r.next() < 0.3 { 0.0 } else { 0.02 };
+    m.params.displacement_time_constant = if r.next() < 0.3 { 0.0 } else { 0.05 };
+    m.inputs.displacement_command = r.range(0.05, 0.95);
     m.params.relief_inertial = r.next() < 0.6;
     m.inputs.valve_opening = r.range(0.05, 1.0);
     m.inputs.load_torque = r.range(0.0, 100.0);
     m.inputs.pump1_on = r.next() < 0.5;
     m.inputs.pump3_on = r.next() < 0.5;
     m.valves = Valves {
-        y_ref: [r.next(), r.next(), r.next(), r.next()],
+        y_ref: match m.pump {
+            Pump::Switched => [r.next(), r.next(), r.next(), r.next()],
+            Pump::Variable => [r.next(), 0.0, 0.0, 0.0],
+        },
         t_ref: 0.0,
     };
     m.refresh();
@@ -268,7 +286,7 @@ fn energy_balance_holds_over_steps() {
 /// The input Jacobian and the output gradients against central differences.
 #[test]
 fn input_and_output_partials_match_finite_differences() {
-    use crate::variables::{vr, VARIABLES};
+    use crate::variables::VARIABLES;
     let mut r = Lcg(11);
     for _ in 0..200 {
         let mut m = random_model(&mut r);
@@ -286,33 +304,38 @@ fn input_and_output_partials_match_finite_differences() {
             continue;
         }
         let b = m.input_jacobian(t, &x);
-        for (c, input) in [vr::PUMP_SPEED, vr::VALVE_OPENING, vr::LOAD_TORQUE]
-            .into_iter()
-            .enumerate()
-        {
+        for (c, input) in REAL_INPUTS.into_iter().enumerate() {
             let base = *m.inputs.real_mut(input).unwrap();
             let h = 1e-6 * base.abs().max(1e-3);
+            // An input set now re-references the lags now (as the FMU does),
+            // so it moves only what depends on it directly.
             let eval = |m: &mut Model, v: f64| {
-                *m.inputs.real_mut(input).unwrap() = v;
-                let (dx, de) = m.rhs(t, &x);
+                let mut m = m.clone();
+                let mut inputs = m.inputs.clone();
+                *inputs.real_mut(input).unwrap() = v;
+                m.set_inputs(t, &inputs);
                 let y: Vec<f64> = VARIABLES
                     .iter()
                     .filter_map(|var| m.outputs(t, &x, &e).real(var.vr))
                     .collect();
+                let (dx, de) = m.rhs(t, &x);
                 (dx, de, y)
             };
             let (dxp, dep, yp) = eval(&mut m, base + h);
             let (dxm, dem, ym) = eval(&mut m, base - h);
-            *m.inputs.real_mut(input).unwrap() = base;
             for row in 0..NS {
-                let fd = if row < NX {
-                    (dxp[row] - dxm[row]) / (2.0 * h)
+                let (vp, vm) = if row < NX {
+                    (dxp[row], dxm[row])
                 } else {
-                    (dep[row - NX] - dem[row - NX]) / (2.0 * h)
+                    (dep[row - NX], dem[row - NX])
                 };
+                let fd = (vp - vm) / (2.0 * h);
+                // Re-referencing a lag rounds y_i by an ulp or so, which the
+                // difference quotient magnifies by 1/h.
+                let noise = 1e-14 * (vp.abs() + vm.abs()) / h;
                 let an = b[(row, c)];
                 assert!(
-                    (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-9),
+                    (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-9) + noise,
                     "row {row} by input {input}: {fd} vs {an}"
                 );
             }
@@ -326,8 +349,9 @@ fn input_and_output_partials_match_finite_differences() {
                     .output_gradient(t, &x, &e, o)
                     .expect("a gradient for every Real output");
                 let fd = (yp[k] - ym[k]) / (2.0 * h);
+                let noise = 1e-14 * (yp[k].abs() + ym[k].abs()) / h;
                 assert!(
-                    (fd - gu[c]).abs() <= 1e-5 * fd.abs().max(gu[c].abs()).max(1e-12),
+                    (fd - gu[c]).abs() <= 1e-5 * fd.abs().max(gu[c].abs()).max(1e-12) + noise,
                     "output {o} by input {input}: {fd} vs {}",
                     gu[c]
                 );
@@ -365,6 +389,66 @@ fn input_and_output_partials_match_finite_differences() {
                     gx[col]
                 );
             }
+        }
+    }
+}
+
+#[test]
+fn variable_pump_lags_its_clamped_command_and_starts_at_it() {
+    let mut m = variable_pump_model();
+    m.inputs.displacement_command = 0.5;
+    let x = m.initialize(0.0);
+    let q_p0 = m.inputs.pump_speed * 0.5 * m.params.max_displacement;
+    let g = m.params.valve_conductance;
+    assert!((x[PP] - (q_p0 / g).powi(2)).abs() < 1e-6 * x[PP]);
+    let mut inputs = m.inputs.clone();
+    inputs.displacement_command = 1.7; // clamped to 1
+    m.set_inputs(0.1, &inputs);
+    let t_d = m.params.displacement_time_constant;
+    let (y, dy) = m.valve_positions(0.1 + t_d);
+    let expect = 1.0 - 0.5 * (-1.0f64).exp();
+    assert!((y[0] - expect).abs() < 1e-12, "{y:?}");
+    assert!((dy[0] - (1.0 - expect) / t_d).abs() < 1e-9);
+    assert_eq!(&y[1..], &[0.0; 3]);
+}
+
+/// The same physics behind either pump: a variable pump at full command
+/// with the gear pumps' leakage is the digital pump with all four on
+/// (30 = 2 + 4 + 8 + 16 cm3/rev).
+#[test]
+fn full_variable_pump_is_the_digital_pump_all_on() {
+    let mut r = Lcg(5);
+    for _ in 0..50 {
+        let mut d = random_model(&mut r);
+        d.pump = Pump::Switched;
+        (
+            d.inputs.pump1_on,
+            d.inputs.pump2_on,
+            d.inputs.pump3_on,
+            d.inputs.pump4_on,
+        ) = (true, true, true, true);
+        d.valves.y_ref = [1.0; 4];
+        d.refresh();
+        let mut v = d.clone();
+        v.pump = Pump::Variable;
+        v.inputs.displacement_command = 1.0;
+        v.params.max_displacement = d.k.displacements.iter().sum();
+        v.valves.y_ref = [1.0, 0.0, 0.0, 0.0];
+        v.refresh();
+        let x = random_state(&mut r);
+        let (dxd, ded) = d.rhs(0.01, &x);
+        let (dxv, dev) = v.rhs(0.01, &x);
+        for i in 0..NX {
+            assert!(
+                (dxd[i] - dxv[i]).abs() <= 1e-12 * dxd[i].abs().max(1e-6),
+                "{i}"
+            );
+        }
+        for i in 0..NQ {
+            assert!(
+                (ded[i] - dev[i]).abs() <= 1e-12 * ded[i].abs().max(1e-6),
+                "{i}"
+            );
         }
     }
 }

@@ -4,7 +4,7 @@
 use super::Simulation;
 use crate::model::{self, NE, NQ, NS, NU, NX};
 use crate::solver::{HybridSystem, Vector, DEADBAND};
-use crate::variables::{vr, DERIVATIVE_VRS, STATE_VRS};
+use crate::variables::{variable_in, DERIVATIVE_VRS, STATE_VRS};
 
 /// Nominal magnitudes of the states, so that states divided by them are of
 /// order one: 100 bar, 1000 rpm, 10 l/min, 10 kJ, and 1 J for the small
@@ -147,7 +147,6 @@ impl Simulation {
         seed: &[f64],
         out: &mut [f64],
     ) -> Result<(), String> {
-        const INPUTS: [u32; NU] = [vr::PUMP_SPEED, vr::VALVE_OPENING, vr::LOAD_TORQUE];
         let mut cols = [0usize; 64];
         if knowns.len() > cols.len() {
             return Err(format!("at most {} knowns at once", cols.len()));
@@ -155,11 +154,20 @@ impl Simulation {
         for (c, &k) in cols.iter_mut().zip(knowns) {
             *c = if let Some(i) = STATE_VRS.iter().position(|&s| s == k) {
                 i
-            } else if let Some(i) = INPUTS.iter().position(|&s| s == k) {
+            } else if let Some(i) = model::REAL_INPUTS
+                .iter()
+                .position(|&s| s == k && variable_in(self.model_index, s).is_some())
+            {
                 NS + i
             } else {
+                let names: Vec<&str> = model::REAL_INPUTS
+                    .iter()
+                    .filter_map(|&s| variable_in(self.model_index, s))
+                    .map(|v| v.name)
+                    .collect();
                 return Err(format!(
-                    "value reference {k} is not a continuous state or a Real input (pump_speed, valve_opening, load_torque)"
+                    "value reference {k} is not a continuous state or a Real input ({})",
+                    names.join(", ")
                 ));
             };
         }

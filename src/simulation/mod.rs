@@ -6,10 +6,10 @@
 mod me;
 pub use me::{EventUpdate, NOMINALS};
 
-use crate::model::{self, Model, Modes, NE, NQ, NX, STATE_SCALE};
+use crate::model::{self, Model, Modes, Pump, NE, NQ, NX, STATE_SCALE};
 use crate::solver::{Integrator, SolverError, Vector};
 use crate::variables::{
-    variable, Causality, Inputs, Locals, Outputs, Parameters, VarType, DEFAULT_TOLERANCE,
+    variable_in, Causality, Inputs, Locals, Outputs, Parameters, VarType, Variable, MODELS,
 };
 
 /// The tightest and loosest tolerances the integrator accepts.
@@ -63,6 +63,8 @@ pub struct StepFailure {
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Simulation {
+    /// Which FMU this is: an index into `MODELS`.
+    pub model_index: usize,
     pub model: Model,
     /// Inputs as last set; they reach the model at the next step or output read.
     pub(crate) pending: Inputs,
@@ -91,16 +93,24 @@ pub struct Simulation {
 
 impl Default for Simulation {
     fn default() -> Self {
-        Self::new()
+        Self::new(0)
     }
 }
 
+/// The pump of model `MODELS[index]`.
+pub fn pump_of(index: usize) -> Option<Pump> {
+    MODELS.get(index).and_then(|m| Pump::of_model(m.identifier))
+}
+
 impl Simulation {
-    pub fn new() -> Self {
-        let tol = DEFAULT_TOLERANCE;
+    /// A fresh instance of model `MODELS[index]` (which must exist).
+    pub fn new(index: usize) -> Self {
+        let pump = pump_of(index).expect("every model in the table has a pump");
+        let tol = MODELS[index].default_tolerance;
         let mut s = Simulation {
-            model: Model::new(Parameters::default(), Inputs::default()),
-            pending: Inputs::default(),
+            model_index: index,
+            model: Model::new(pump, Parameters::for_model(index), Inputs::for_model(index)),
+            pending: Inputs::for_model(index),
             inputs_touched: false,
             start_time: 0.0,
             stop_time: None,
@@ -147,7 +157,7 @@ impl Simulation {
         }
         let mut taken = Taken::Exactly;
         let tol = match tolerance {
-            None => DEFAULT_TOLERANCE,
+            None => MODELS[self.model_index].default_tolerance,
             Some(t) if !(t.is_finite() && t > 0.0) => {
                 return Err(format!("tolerance {t} must be a positive finite number"));
             }
@@ -292,7 +302,7 @@ impl Simulation {
     }
 
     pub fn get_boolean(&mut self, vr: u32) -> Option<bool> {
-        let v = variable(vr)?;
+        let v = self.variable(vr)?;
         match v.causality {
             Causality::Parameter => self.model.params.boolean(vr),
             Causality::Input => self.pending.boolean(vr),
@@ -307,7 +317,7 @@ impl Simulation {
         let mut outputs: Option<Outputs> = None;
         let mut locals: Option<Locals> = None;
         for (slot, &vr) in out.iter_mut().zip(vrs) {
-            let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+            let v = self.lookup(vr)?;
             if v.var_type != VarType::Real {
                 return Err(format!(
                     "{} (value reference {vr}) is a {:?}, not a Real",
@@ -352,12 +362,29 @@ impl Simulation {
         Ok(notes)
     }
 
+    /// The variable with value reference `vr` in this instance's model.
+    fn variable(&self, vr: u32) -> Option<&'static Variable> {
+        variable_in(self.model_index, vr)
+    }
+
+    /// As `variable`, with the reason when there is none.
+    fn lookup(&self, vr: u32) -> Result<&'static Variable, String> {
+        self.variable(vr)
+            .ok_or_else(|| match crate::variables::variable(vr) {
+                Some(v) => format!(
+                    "value reference {vr} ({}) is not a variable of {}",
+                    v.name, MODELS[self.model_index].identifier
+                ),
+                None => format!("unknown value reference {vr}"),
+            })
+    }
+
     /// Checks a Real against the table's declared bounds. Parameters out of
     /// range are refused (no physical meaning); inputs are clamped with a
     /// warning, as a master's extrapolated signal may overshoot a bound.
     /// The variable behind `vr`, if it is one of type `ty`.
-    fn typed(vr: u32, ty: VarType) -> Result<&'static crate::variables::Variable, String> {
-        let v = variable(vr).ok_or_else(|| format!("unknown value reference {vr}"))?;
+    fn typed(&self, vr: u32, ty: VarType) -> Result<&'static Variable, String> {
+        let v = self.lookup(vr)?;
         if v.var_type != ty {
             let article = if ty == VarType::Integer { "an" } else { "a" };
             return Err(format!(
@@ -369,7 +396,7 @@ impl Simulation {
     }
 
     /// Refuses a parameter once initialised: all are fixed.
-    fn not_fixed(&self, v: &crate::variables::Variable) -> Result<(), String> {
+    fn not_fixed(&self, v: &Variable) -> Result<(), String> {
         if v.causality == Causality::Parameter && self.initialized {
             return Err(format!(
                 "{} is a fixed parameter and cannot change after initialisation",
@@ -380,7 +407,7 @@ impl Simulation {
     }
 
     pub fn set_real(&mut self, vr: u32, value: f64) -> Result<Taken, String> {
-        let v = Self::typed(vr, VarType::Real)?;
+        let v = self.typed(vr, VarType::Real)?;
         if !value.is_finite() {
             return Err(format!(
                 "{} = {value} is not a finite number; value kept",
@@ -439,7 +466,7 @@ impl Simulation {
     }
 
     pub fn get_integer(&mut self, vr: u32) -> Option<i32> {
-        let v = variable(vr)?;
+        let v = self.variable(vr)?;
         match v.causality {
             Causality::Parameter => self.model.params.integer(vr),
             Causality::Input => self.pending.integer(vr),
@@ -449,7 +476,7 @@ impl Simulation {
     }
 
     pub fn set_integer(&mut self, vr: u32, value: i32) -> Result<Taken, String> {
-        let v = Self::typed(vr, VarType::Integer)?;
+        let v = self.typed(vr, VarType::Integer)?;
         self.not_fixed(v)?;
         let x = value as f64;
         if x < v.min || x > v.max {
@@ -478,9 +505,12 @@ impl Simulation {
     /// that agree with the state. Returns the first problem found.
     pub fn validate(&self) -> Result<(), String> {
         use crate::variables::VARIABLES;
+        if pump_of(self.model_index) != Some(self.model.pump) {
+            return Err("the state belongs to another model".into());
+        }
         for v in VARIABLES
             .iter()
-            .filter(|v| v.causality != Causality::Output)
+            .filter(|v| v.causality != Causality::Output && v.in_model(self.model_index))
         {
             // Inputs are checked as set and as in force.
             let sources: &[(&Inputs, &str)] = &[
@@ -564,7 +594,7 @@ impl Simulation {
             return Err("the motor turns backwards".into());
         }
         let m = &self.model;
-        if m.k != model::Coefficients::of(&m.params, &m.inputs, &m.valves) {
+        if m.k != model::Coefficients::of(m.pump, &m.params, &m.inputs, &m.valves) {
             return Err("the derived coefficients disagree with the parameters".into());
         }
         self.integrator
@@ -579,7 +609,7 @@ impl Simulation {
     }
 
     pub fn set_boolean(&mut self, vr: u32, value: bool) -> Result<Taken, String> {
-        let v = Self::typed(vr, VarType::Boolean)?;
+        let v = self.typed(vr, VarType::Boolean)?;
         self.not_fixed(v)?;
         let slot = match v.causality {
             Causality::Output | Causality::Local => {

@@ -1,6 +1,7 @@
 //! Project tasks: `cargo xtask <task>`.
 //!
 //!   fmu    build the release library and package fmu/DigitalHydrostaticTransmission.fmu
+//!          and fmu/HydrostaticTransmission.fmu
 //!   demo   build the FMU, simulate the paper's start-up through fmpy, write a CSV, a PNG and a summary
 //!   test   everything CI checks, with its own set-up (Debian packages, Python venv, cargo-fuzz)
 //!   fuzz   run the fuzz targets longer by hand: cargo xtask fuzz [SECONDS each, default 600]
@@ -237,6 +238,8 @@ fn target_dir() -> PathBuf {
         .unwrap_or_else(|| root().join("target"))
 }
 
+/// Builds both FMUs and returns the digital one's path (the product's main
+/// FMU, which the tests take from DHT_FMU; the other is beside it).
 fn task_fmu() -> Result<PathBuf, String> {
     run(cargo().args([
         "build",
@@ -245,9 +248,11 @@ fn task_fmu() -> Result<PathBuf, String> {
         "digital-hydrostatic-transmission",
         "--lib",
     ]))?;
-    let fmu = package::write_fmu(&root())?;
-    eprintln!("wrote {}", fmu.display());
-    Ok(fmu)
+    let fmus = package::write_fmus(&root())?;
+    for f in &fmus {
+        eprintln!("wrote {}", f.display());
+    }
+    Ok(fmus[0].clone())
 }
 
 fn task_demo(extra: &[String]) -> Result<(), String> {

@@ -1,15 +1,16 @@
-//! Writes the .fmu archive: modelDescription.xml and the documentation from
-//! the variable table, and the release binary.
+//! Writes the .fmu archives, one per model of the variable table:
+//! modelDescription.xml and the documentation from the table, and the one
+//! release binary (which serves every model, chosen by GUID at instantiation)
+//! under each model's identifier.
 
 use fmu_codegen::VariableTable;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-pub fn write_fmu(root: &Path) -> Result<PathBuf, String> {
+pub fn write_fmus(root: &Path) -> Result<Vec<PathBuf>, String> {
     let table_text = std::fs::read_to_string(root.join("modelDescription/variables.toml"))
         .map_err(|e| e.to_string())?;
     let table = VariableTable::parse(&table_text)?;
-    let id = &table.model.model_identifier;
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
@@ -17,10 +18,31 @@ pub fn write_fmu(root: &Path) -> Result<PathBuf, String> {
     let binary = std::fs::read(&lib).map_err(|e| format!("{}: {e}", lib.display()))?;
     let template = std::fs::read_to_string(root.join("modelDescription/documentation.html"))
         .map_err(|e| e.to_string())?;
+    table
+        .per_model()
+        .iter()
+        .map(|t| write_fmu(root, t, &binary, &template))
+        .collect()
+}
+
+fn write_fmu(
+    root: &Path,
+    table: &VariableTable,
+    binary: &[u8],
+    template: &str,
+) -> Result<PathBuf, String> {
+    let id = &table.model.model_identifier;
+    let fragment = |part: &str| {
+        let p = root.join(format!("modelDescription/doc/{id}.{part}.html"));
+        std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))
+    };
     let doc = template
+        .replace("{{WHAT}}", &fragment("what")?)
+        .replace("{{PUMP}}", &fragment("pump")?)
         .replace("{{VARIABLES}}", &table.html_variable_table())
         .replace("{{GUID}}", &table.guid)
-        .replace("{{VERSION}}", &table.model.version);
+        .replace("{{VERSION}}", &table.model.version)
+        .replace("{{MODEL}}", id);
 
     let out_dir = root.join("fmu");
     std::fs::create_dir_all(&out_dir).map_err(|e| e.to_string())?;
@@ -33,7 +55,7 @@ pub fn write_fmu(root: &Path) -> Result<PathBuf, String> {
     let xml = table.model_description_xml();
     let entries: [(String, &[u8]); 3] = [
         ("modelDescription.xml".into(), xml.as_bytes()),
-        (format!("binaries/linux64/{id}.so"), &binary),
+        (format!("binaries/linux64/{id}.so"), binary),
         ("documentation/index.html".into(), doc.as_bytes()),
     ];
     for (name, data) in entries {

@@ -29,6 +29,12 @@ pub struct Variable {
     /// For a state derivative: the state it is the derivative of.
     pub derivative_of: Option<String>,
     pub description: String,
+    /// The model identifiers that have this variable (all, unless the
+    /// table says `models = [...]`).
+    pub models: Vec<String>,
+    /// Per-model start values and descriptions (`start_for`, `description_for`).
+    pub start_for: BTreeMap<String, f64>,
+    pub description_for: BTreeMap<String, String>,
 }
 
 impl Variable {
@@ -54,6 +60,8 @@ pub struct Unit {
     pub display: Vec<(String, f64)>,
 }
 
+/// One FMU of the table: `[fmu]` holds what all share, each `[[model]]`
+/// what is its own.
 #[derive(Clone, Debug)]
 pub struct ModelInfo {
     pub model_identifier: String,
@@ -73,8 +81,13 @@ pub struct ModelInfo {
 
 #[derive(Clone, Debug)]
 pub struct Table_ {
+    /// The model this table describes: the first of `models` for the whole
+    /// table, the selected one after [`VariableTable::for_model`].
     pub model: ModelInfo,
+    pub models: Vec<ModelInfo>,
     pub guid: String,
+    /// The hand-written text, hashed with a model identifier into its GUID.
+    source: String,
     pub units: Vec<Unit>,
     pub variables: Vec<Variable>,
 }
@@ -124,6 +137,22 @@ pub struct Variable {
     pub max: f64,
     /// The value must be strictly above `min`.
     pub positive: bool,
+    /// Bit i: model `MODELS[i]` has this variable.
+    pub models: u32,
+}
+
+impl Variable {
+    pub fn in_model(&self, model: usize) -> bool {
+        model < 32 && self.models & (1 << model) != 0
+    }
+}
+
+/// One FMU of the table.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelSpec {
+    pub identifier: &'static str,
+    pub guid: &'static str,
+    pub default_tolerance: f64,
 }
 "#
 );
@@ -156,13 +185,13 @@ impl VariableTable {
     pub fn parse(text: &str) -> Result<Self, String> {
         let root: Table = text.parse().map_err(|e| format!("variables.toml: {e}"))?;
         let m = root
-            .get("model")
+            .get("fmu")
             .and_then(Value::as_table)
-            .ok_or("variables.toml: missing [model]")?;
+            .ok_or("variables.toml: missing [fmu]")?;
         let log_categories = m
             .get("log_categories")
             .and_then(Value::as_array)
-            .ok_or("[model]: missing log_categories")?
+            .ok_or("[fmu]: missing log_categories")?
             .iter()
             .map(|c| {
                 let a = c
@@ -177,21 +206,43 @@ impl VariableTable {
                 }
             })
             .collect::<Result<Vec<_>, String>>()?;
-        let model = ModelInfo {
-            model_identifier: req_str(m, "model_identifier", "[model]")?,
-            model_name: req_str(m, "model_name", "[model]")?,
-            description: req_str(m, "description", "[model]")?,
-            author: req_str(m, "author", "[model]")?,
-            version: req_str(m, "version", "[model]")?,
-            license: req_str(m, "license", "[model]")?,
-            generation_tool: req_str(m, "generation_tool", "[model]")?,
-            default_start: req_f64(m, "default_start", "[model]")?,
-            default_stop: req_f64(m, "default_stop", "[model]")?,
-            default_tolerance: req_f64(m, "default_tolerance", "[model]")?,
-            default_step: req_f64(m, "default_step", "[model]")?,
-            event_indicators: req_f64(m, "event_indicators", "[model]")? as u32,
-            log_categories,
-        };
+        let mut models = Vec::new();
+        for mm in root
+            .get("model")
+            .and_then(Value::as_array)
+            .ok_or("variables.toml: no [[model]]")?
+        {
+            let mm = mm.as_table().ok_or("[[model]] must be a table")?;
+            // A model's own key wins over the shared one in [fmu].
+            let s = |key: &str| req_str(mm, key, "[[model]]").or_else(|_| req_str(m, key, "[fmu]"));
+            let f = |key: &str| req_f64(mm, key, "[[model]]").or_else(|_| req_f64(m, key, "[fmu]"));
+            let info = ModelInfo {
+                model_identifier: s("model_identifier")?,
+                model_name: s("model_name")?,
+                description: s("description")?,
+                author: s("author")?,
+                version: s("version")?,
+                license: s("license")?,
+                generation_tool: s("generation_tool")?,
+                default_start: f("default_start")?,
+                default_stop: f("default_stop")?,
+                default_tolerance: f("default_tolerance")?,
+                default_step: f("default_step")?,
+                event_indicators: f("event_indicators")? as u32,
+                log_categories: log_categories.clone(),
+            };
+            if models
+                .iter()
+                .any(|o: &ModelInfo| o.model_identifier == info.model_identifier)
+            {
+                return Err(format!("model {} defined twice", info.model_identifier));
+            }
+            models.push(info);
+        }
+        if models.is_empty() || models.len() > 32 {
+            return Err("variables.toml: between 1 and 32 [[model]] entries".to_owned());
+        }
+        let model_ids: Vec<String> = models.iter().map(|m| m.model_identifier.clone()).collect();
 
         let mut units = Vec::new();
         for u in root
@@ -344,7 +395,66 @@ impl VariableTable {
                     return Err(format!("{ctx}: start above max"));
                 }
             }
+            let vmodels = match v.get("models") {
+                None => model_ids.clone(),
+                Some(a) => {
+                    let list: Vec<String> = a
+                        .as_array()
+                        .ok_or(format!("{ctx}: models must be a list"))?
+                        .iter()
+                        .map(|x| x.as_str().map(str::to_owned))
+                        .collect::<Option<_>>()
+                        .ok_or(format!("{ctx}: models must be a list of identifiers"))?;
+                    if let Some(bad) = list.iter().find(|x| !model_ids.contains(x)) {
+                        return Err(format!("{ctx}: unknown model {bad}"));
+                    }
+                    list
+                }
+            };
+            let mut start_for = BTreeMap::new();
+            for (k, x) in v
+                .get("start_for")
+                .and_then(Value::as_table)
+                .into_iter()
+                .flatten()
+            {
+                if !vmodels.contains(k) {
+                    return Err(format!(
+                        "{ctx}: start_for names {k}, which lacks the variable"
+                    ));
+                }
+                let x = as_f64(x).ok_or(format!("{ctx}: start_for.{k} must be a number"))?;
+                if start_real.is_none()
+                    || min.is_some_and(|lo| x < lo)
+                    || max.is_some_and(|hi| x > hi)
+                {
+                    return Err(format!(
+                        "{ctx}: start_for.{k} out of range or not a Real/Integer start"
+                    ));
+                }
+                start_for.insert(k.clone(), x);
+            }
+            let mut description_for = BTreeMap::new();
+            for (k, x) in v
+                .get("description_for")
+                .and_then(Value::as_table)
+                .into_iter()
+                .flatten()
+            {
+                if !vmodels.contains(k) {
+                    return Err(format!(
+                        "{ctx}: description_for names {k}, which lacks the variable"
+                    ));
+                }
+                let x = x
+                    .as_str()
+                    .ok_or(format!("{ctx}: description_for.{k} must be a string"))?;
+                description_for.insert(k.clone(), x.to_owned());
+            }
             variables.push(Variable {
+                models: vmodels,
+                start_for,
+                description_for,
                 name,
                 vr: (i + 1) as u32,
                 causality,
@@ -395,12 +505,82 @@ impl VariableTable {
                 }
             }
         }
+        for v in &variables {
+            // A dependency on a variable a model lacks is dropped from that
+            // model's table; a derivative must have its state.
+            if let Some(d) = &v.derivative_of {
+                let o = variables.iter().find(|o| &o.name == d).unwrap();
+                if let Some(m) = v.models.iter().find(|m| !o.models.contains(m)) {
+                    return Err(format!(
+                        "variable {}: refers to {d}, which model {m} lacks",
+                        v.name
+                    ));
+                }
+            }
+        }
         Ok(VariableTable {
-            model,
-            guid: guid_of(text),
+            model: models[0].clone(),
+            guid: guid_of(&format!("{}\n{text}", models[0].model_identifier)),
+            models,
+            source: text.to_owned(),
             units,
             variables,
         })
+    }
+
+    /// The table of one model: its variables only (with their value
+    /// references unchanged, so a variable has one reference in every
+    /// model), its own start values and descriptions, and its own GUID.
+    pub fn for_model(&self, id: &str) -> Option<VariableTable> {
+        let model = self
+            .models
+            .iter()
+            .find(|m| m.model_identifier == id)?
+            .clone();
+        let variables = self
+            .variables
+            .iter()
+            .filter(|v| v.models.iter().any(|m| m == id))
+            .map(|v| {
+                let mut v = v.clone();
+                if let Some(s) = v.start_for.get(id) {
+                    v.start_real = Some(*s);
+                }
+                if let Some(d) = v.description_for.get(id) {
+                    v.description = d.clone();
+                }
+                v.depends.retain(|d| {
+                    self.variables
+                        .iter()
+                        .any(|o| &o.name == d && o.models.iter().any(|m| m == id))
+                });
+                v
+            })
+            .collect();
+        Some(VariableTable {
+            guid: guid_of(&format!("{id}\n{}", self.source)),
+            model,
+            models: self.models.clone(),
+            source: self.source.clone(),
+            units: self.units.clone(),
+            variables,
+        })
+    }
+
+    /// The tables of every model, in `[[model]]` order.
+    pub fn per_model(&self) -> Vec<VariableTable> {
+        self.models
+            .iter()
+            .map(|m| self.for_model(&m.model_identifier).unwrap())
+            .collect()
+    }
+
+    fn model_mask(&self, v: &Variable) -> u32 {
+        self.models
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| v.models.contains(&m.model_identifier))
+            .fold(0, |acc, (i, _)| acc | 1 << i)
     }
 
     fn index_of(&self, name: &str) -> usize {
@@ -606,16 +786,29 @@ impl VariableTable {
             "// Generated by build.rs from modelDescription/variables.toml; do not edit."
         );
         r.push_str(RUST_TYPES);
-        let _ = writeln!(r, "pub const GUID: &str = {:?};", self.guid);
+        let per_model = self.per_model();
         let _ = writeln!(
             r,
-            "pub const MODEL_IDENTIFIER: &str = {:?};",
-            self.model.model_identifier
+            "/// The FMUs this binary implements, in `[[model]]` order."
+        );
+        let _ = writeln!(r, "pub const MODELS: [ModelSpec; {}] = [", per_model.len());
+        for t in &per_model {
+            let _ = writeln!(
+                r,
+                "    ModelSpec {{ identifier: {:?}, guid: {:?}, default_tolerance: {:?} }},",
+                t.model.model_identifier, t.guid, t.model.default_tolerance
+            );
+        }
+        let _ = writeln!(r, "];");
+        let _ = writeln!(r, "/// The first model's, for callers that know only one.");
+        let _ = writeln!(r, "pub const GUID: &str = MODELS[0].guid;");
+        let _ = writeln!(
+            r,
+            "pub const MODEL_IDENTIFIER: &str = MODELS[0].identifier;"
         );
         let _ = writeln!(
             r,
-            "pub const DEFAULT_TOLERANCE: f64 = {:?};",
-            self.model.default_tolerance
+            "pub const DEFAULT_TOLERANCE: f64 = MODELS[0].default_tolerance;"
         );
         let cats: Vec<String> = self
             .model
@@ -644,7 +837,7 @@ impl VariableTable {
         for v in &self.variables {
             let _ = writeln!(
                 r,
-                "    Variable {{ name: {:?}, vr: {}, var_type: VarType::{:?}, causality: Causality::{:?}, unit: {:?}, min: {}, max: {}, positive: {} }},",
+                "    Variable {{ name: {:?}, vr: {}, var_type: VarType::{:?}, causality: Causality::{:?}, unit: {:?}, min: {}, max: {}, positive: {}, models: {:#b} }},",
                 v.name,
                 v.vr,
                 v.var_type,
@@ -652,7 +845,8 @@ impl VariableTable {
                 v.unit.clone().unwrap_or_default(),
                 v.min.map_or("f64::NEG_INFINITY".to_owned(), |m| format!("{m:?}")),
                 v.max.map_or("f64::INFINITY".to_owned(), |m| format!("{m:?}")),
-                v.positive
+                v.positive,
+                self.model_mask(v)
             );
         }
         let _ = writeln!(r, "];");
@@ -746,6 +940,33 @@ impl VariableTable {
             let _ = writeln!(r, "    }}");
             let _ = writeln!(r, "}}");
             let _ = writeln!(r, "impl {sname} {{");
+            let _ = writeln!(
+                r,
+                "    /// The start values of model `MODELS[model]`, where they differ from the table's."
+            );
+            let _ = writeln!(r, "    #[allow(unused_mut, clippy::match_single_binding, clippy::single_match)]");
+            let _ = writeln!(r, "    pub fn for_model(model: usize) -> Self {{");
+            let _ = writeln!(r, "        let mut s = Self::default();");
+            let _ = writeln!(r, "        match model {{");
+            for (i, m) in self.models.iter().enumerate() {
+                let sets: Vec<String> = vars
+                    .iter()
+                    .filter_map(|v| {
+                        let x = v.start_for.get(&m.model_identifier)?;
+                        Some(match v.var_type {
+                            VarType::Integer => format!("s.{} = {};", v.field(), *x as i64),
+                            _ => format!("s.{} = {x:?};", v.field()),
+                        })
+                    })
+                    .collect();
+                if !sets.is_empty() {
+                    let _ = writeln!(r, "            {i} => {{ {} }}", sets.join(" "));
+                }
+            }
+            let _ = writeln!(r, "            _ => {{}}");
+            let _ = writeln!(r, "        }}");
+            let _ = writeln!(r, "        s");
+            let _ = writeln!(r, "    }}");
             for (ty, tname) in [
                 (VarType::Real, "f64"),
                 (VarType::Integer, "i32"),
