@@ -244,12 +244,17 @@ impl Simulation {
             return;
         }
         if self.model_exchange {
-            // Continuous inputs act at once; the discrete ones (pump
+            // Continuous (Real) inputs act at once; the discrete ones (pump
             // commands) and the modes change in event mode only.
             let mut now = self.model.inputs.clone();
-            now.pump_speed = self.pending.pump_speed;
-            now.valve_opening = self.pending.valve_opening;
-            now.load_torque = self.pending.load_torque;
+            for v in crate::variables::VARIABLES
+                .iter()
+                .filter(|v| v.causality == Causality::Input && v.var_type == VarType::Real)
+            {
+                if let (Some(slot), Some(x)) = (now.real_mut(v.vr), self.pending.real(v.vr)) {
+                    *slot = x;
+                }
+            }
             self.inputs_touched = now != self.pending;
             self.model.set_inputs(self.time, &now);
             return;

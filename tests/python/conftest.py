@@ -8,5 +8,12 @@ import pytest  # noqa: E402
 
 
 def pytest_configure(config):
-    if not harness.FMU.exists():
-        raise pytest.UsageError(f"{harness.FMU} not found: run `cargo xtask fmu` first")
+    for m in harness.MODELS.values():
+        if not m.fmu.exists():
+            raise pytest.UsageError(f"{m.fmu} not found: run `cargo xtask fmu` first")
+
+
+@pytest.fixture(params=list(harness.MODELS), ids=str)
+def model(request):
+    """Each FMU of the crate in turn: the contract tests hold for both."""
+    return harness.MODELS[request.param]

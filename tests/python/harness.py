@@ -25,6 +25,54 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 FMU = pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu"))
 SCENARIOS = json.loads((ROOT / "tests" / "scenarios.json").read_text())
 REFERENCE = ROOT / "tests" / "reference"
+DIGITAL = "DigitalHydrostaticTransmission"
+
+
+class Model:
+    """One of the FMUs built from the crate, with what the shared contract
+    tests need to drive it: its start-up scenario and an input change that
+    roughly halves the pump flow (and its undoing)."""
+
+    def __init__(self, ident, startup, change, undo):
+        self.id = ident
+        # Both FMUs are packaged side by side; DHT_FMU names the digital one.
+        self.fmu = FMU if ident == DIGITAL else FMU.parent / f"{ident}.fmu"
+        self.startup_name = startup
+        self.change = change
+        self.undo = undo
+
+    @property
+    def startup(self):
+        return scenario(self.startup_name)
+
+    def has(self, name):
+        return name in variables_of(self.fmu)
+
+    def __repr__(self):
+        return self.id
+
+
+MODELS = {
+    DIGITAL: Model(DIGITAL, "startup", {"pump4_on": False}, {"pump4_on": True}),
+    "HydrostaticTransmission": Model(
+        "HydrostaticTransmission", "hst_startup", {"displacement_command": 0.47}, {"displacement_command": 1.0}
+    ),
+}
+
+
+def fmu_for(sc):
+    """The FMU a scenario is written for (its "model", the digital one by default)."""
+    return MODELS[sc.get("model", DIGITAL)].fmu
+
+
+_md_cache = {}
+
+
+def variables_of(fmu):
+    fmu = str(fmu)
+    if fmu not in _md_cache:
+        _md_cache[fmu] = {v.name: v for v in read_model_description(fmu).modelVariables}
+    return _md_cache[fmu]
 
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p
@@ -161,14 +209,14 @@ def input_schedule(sc, dt):
     return n, sched
 
 
-def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=FMU, steps_per_point=1):
+def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=None, steps_per_point=1):
     """Run scenario `sc`, returning {name: array} on the grid k*dt.
 
     `steps_per_point` > 1 splits every communication interval into that many
     doSteps (to exercise small communication steps); `dt` may also be larger
     than the scenario's own grid as long as input changes fall on it.
     """
-    inst = Instance(fmu)
+    inst = Instance(fmu or fmu_for(sc))
     f = inst.fmu
     f.setupExperiment(tolerance=tolerance, startTime=0.0)
     f.enterInitializationMode()
@@ -195,15 +243,17 @@ def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=FMU, steps_per_point=1):
     return res
 
 
-INPUT_NAMES = ["pump1_on", "pump2_on", "pump3_on", "pump4_on", "pump_speed", "valve_opening", "load_torque"]
-
-
-def input_table(sc, dt):
+def input_table(sc, dt, fmu):
     """The scenario's inputs as an fmpy input signal: piecewise constant,
     each change a pair of rows at the same time (a discontinuity, so fmpy
     makes it a time event and holds the value over the following interval)."""
     n, sched = input_schedule(sc, dt)
-    cur = dict(sc["inputs"])
+    inputs = {name: v for name, v in variables_of(fmu).items() if v.causality == "input"}
+    cur = {
+        name: (str(v.start).lower() in ("true", "1")) if v.type == "Boolean" else float(v.start)
+        for name, v in inputs.items()
+    }
+    cur.update(sc["inputs"])
     rows = [(0.0, dict(cur))]
     for k in sorted(k for k in sched if k > 0):
         t = k * dt
@@ -211,24 +261,26 @@ def input_table(sc, dt):
         cur.update(sched[k])
         rows.append((t, dict(cur)))
     rows.append((n * dt, dict(cur)))
+    names = list(inputs)
     dtype = [("time", np.float64)] + [
-        (name, np.bool_ if name.endswith("_on") else np.float64) for name in INPUT_NAMES
+        (name, np.bool_ if inputs[name].type == "Boolean" else np.float64) for name in names
     ]
     if 0 in sched:
         rows[0][1].update(sched[0])
-    return np.array([(t,) + tuple(v[name] for name in INPUT_NAMES) for t, v in rows], dtype=dtype)
+    return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
 
 
-def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=FMU):
+def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=None):
     """Run scenario `sc` as Model Exchange with fmpy's CVode; outputs
     interpolated onto the grid k*dt (the post-event value at event times)."""
     from fmpy import simulate_fmu
 
+    fmu = fmu or fmu_for(sc)
     n = int(round(sc["t_stop"] / dt))
     res = simulate_fmu(
         str(fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=rtol,
         stop_time=sc["t_stop"], output_interval=dt, start_values=dict(sc["parameters"]),
-        input=input_table(sc, dt), output=outputs,
+        input=input_table(sc, dt, fmu), output=outputs,
     )
     t = res["time"]
     grid = np.arange(n + 1) * dt

@@ -1,5 +1,6 @@
 """The FMI 2.0 layer through fmpy: instantiation checks, the state machine,
-value checks, logging, step sizes and tolerances."""
+value checks, logging, step sizes and tolerances. Tests that take `model`
+run for each FMU of the crate."""
 
 import ctypes
 import math
@@ -16,11 +17,12 @@ from test_reference import deviation
 STARTUP = harness.scenario("startup")
 
 
-def started(**kw):
-    inst = harness.Instance(**kw)
+def started(model=harness.MODELS[harness.DIGITAL], **kw):
+    """An instance of `model`, initialised with its start-up scenario's inputs."""
+    inst = harness.Instance(model.fmu, **kw)
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
-    inst.set(STARTUP["inputs"])
+    inst.set(model.startup["inputs"])
     inst.fmu.exitInitializationMode()
     return inst
 
@@ -44,8 +46,38 @@ def test_wrong_guid_gives_null_and_a_reason():
     inst.free()
 
 
-def test_state_machine_is_enforced():
-    inst = harness.Instance()
+def test_one_binary_serves_each_model_by_its_guid():
+    """The other model's GUID under this model's binary name gives that model."""
+    hst = harness.MODELS["HydrostaticTransmission"]
+    digital = harness.Instance(name="digital")
+    other = harness.Instance(hst.fmu, name="hst")
+    cross = FMU2Slave(guid=other.md.guid, unzipDirectory=digital.unzipdir,
+                      modelIdentifier=harness.DIGITAL, instanceName="cross")
+    cross.instantiate(callbacks=harness.callbacks(harness.Log(), "cross"))
+    cross.setupExperiment(startTime=0.0)
+    cross.enterInitializationMode()
+    vr = other.vr("displacement_command")
+    cross.setReal([vr], [0.25])
+    assert cross.getReal([vr]) == [0.25]
+    cross.freeInstance()
+    digital.free()
+    other.free()
+
+
+def test_a_variable_of_the_other_model_is_refused_with_the_reason():
+    digital = harness.Instance(name="digital")
+    hst = started(harness.MODELS["HydrostaticTransmission"], name="hst")
+    vr = digital.vr("pump1_on")
+    assert status_of(lambda: hst.fmu.setBoolean([vr], [False])) == fmi2Error
+    assert "is not a variable of HydrostaticTransmission" in hst.log.text()
+    assert status_of(lambda: hst.fmu.getReal([digital.vr("switching_time_constant")])) == fmi2Error
+    hst.fmu.doStep(0.0, 1e-3)
+    digital.free()
+    hst.free()
+
+
+def test_state_machine_is_enforced(model):
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     # Before initialisation: no stepping, no reading.
     assert status_of(lambda: f.doStep(0.0, 1e-3)) == fmi2Error
@@ -75,8 +107,8 @@ def test_state_machine_is_enforced():
     inst.free()
 
 
-def test_bad_values_are_refused_and_the_old_value_kept():
-    inst = started()
+def test_bad_values_are_refused_and_the_old_value_kept(model):
+    inst = started(model)
     f = inst.fmu
     vr = inst.vr("load_torque")
     for bad in (float("nan"), float("inf")):
@@ -85,7 +117,7 @@ def test_bad_values_are_refused_and_the_old_value_kept():
     assert "not a finite number" in inst.log.text()
     # Unknown reference and wrong type.
     assert status_of(lambda: f.setReal([9999], [1.0])) == fmi2Error
-    assert status_of(lambda: f.getReal([inst.vr("pump1_on")])) == fmi2Error
+    assert status_of(lambda: f.getReal([inst.vr("relief_inertial")])) == fmi2Error
     assert "not a Real" in inst.log.text()
     # All or nothing: one bad value in a list refuses the whole list.
     assert status_of(lambda: f.setReal([vr, inst.vr("valve_opening")], [30.0, float("nan")])) == fmi2Error
@@ -100,8 +132,8 @@ def test_bad_values_are_refused_and_the_old_value_kept():
     inst.free()
 
 
-def test_parameters_out_of_range_are_refused():
-    inst = harness.Instance()
+def test_parameters_out_of_range_are_refused(model):
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     for name, bad in [("pump_line_volume", 0.0), ("bulk_modulus", -1.0), ("motor_inertia", 0.0),
                       ("relief_time_constant", -0.1), ("pump_leakage", -1e-12)]:
@@ -114,16 +146,16 @@ def test_parameters_out_of_range_are_refused():
     inst.free()
 
 
-def test_log_messages_are_never_format_strings():
-    inst = started()
+def test_log_messages_are_never_format_strings(model):
+    inst = started(model)
     cats = (ctypes.c_char_p * 1)(b"%s%s%n%s")
     assert status_of(lambda: inst.fmu.fmi2SetDebugLogging(inst.fmu.component, 1, 1, cats)) == fmi2Error
     assert '"%s%s%n%s"' in inst.log.text()
     inst.free()
 
 
-def test_event_log():
-    inst = started(logging_on=True)
+def test_event_log(model):
+    inst = started(model, logging_on=True)
     for k in range(30):
         inst.fmu.doStep(k * 1e-3, 1e-3)
     text = inst.log.text()
@@ -131,8 +163,8 @@ def test_event_log():
     inst.free()
 
 
-def test_doStep_arguments_are_checked_and_the_state_kept():
-    inst = started()
+def test_doStep_arguments_are_checked_and_the_state_kept(model):
+    inst = started(model)
     f = inst.fmu
     f.doStep(0.0, 1e-3)
     before = f.getReal([inst.vr("pump_pressure")])
@@ -146,8 +178,8 @@ def test_doStep_arguments_are_checked_and_the_state_kept():
     inst.free()
 
 
-def test_unsupported_functions_say_so():
-    inst = started()
+def test_unsupported_functions_say_so(model):
+    inst = started(model)
     f = inst.fmu
     vr = (ctypes.c_uint * 1)(inst.vr("pump_speed"))
     seed = (ctypes.c_double * 1)(1.0)
@@ -161,9 +193,9 @@ def test_unsupported_functions_say_so():
 
 
 @pytest.mark.parametrize("h", [1.0, 0.5, 0.1, 0.01])
-def test_large_communication_steps(h):
-    ref = harness.load_reference("startup")
-    res = harness.simulate(STARTUP, ["pump_pressure", "motor_speed", "E_pump"], dt=h)
+def test_large_communication_steps(h, model):
+    ref = harness.load_reference(model.startup_name)
+    res = harness.simulate(model.startup, ["pump_pressure", "motor_speed", "E_pump"], dt=h)
     idx = np.round(res["time"] / 1e-3).astype(int)
     for o in ["pump_pressure", "motor_speed", "E_pump"]:
         span = np.ptp(ref[o])
@@ -171,10 +203,10 @@ def test_large_communication_steps(h):
         assert err < 1e-4, f"h = {h}: {o} off by {err:.2e} of its range"
 
 
-def test_small_communication_steps():
+def test_small_communication_steps(model):
     """1e-5 s steps over the start-up transient, compared at every 1 ms."""
-    sc = dict(STARTUP, t_stop=0.1)
-    ref = harness.load_reference("startup")
+    sc = dict(model.startup, t_stop=0.1)
+    ref = harness.load_reference(model.startup_name)
     res = harness.simulate(sc, ["pump_pressure", "motor_pressure", "motor_speed"], steps_per_point=100)
     n = len(res["time"])
     for o in ["pump_pressure", "motor_pressure", "motor_speed"]:
@@ -182,20 +214,20 @@ def test_small_communication_steps():
         assert err < 1e-4, f"{o} off by {err:.2e}"
 
 
-def test_tolerance_is_honoured():
-    ref = harness.load_reference("startup")
+def test_tolerance_is_honoured(model):
+    ref = harness.load_reference(model.startup_name)
     errs = {}
     for tol in (1e-4, 1e-6, 1e-8):
-        res = harness.simulate(STARTUP, ["pump_pressure", "motor_speed"], tolerance=tol)
+        res = harness.simulate(model.startup, ["pump_pressure", "motor_speed"], tolerance=tol)
         errs[tol] = max(deviation(res, ref, o)[0] for o in ["pump_pressure", "motor_speed"])
     assert errs[1e-8] < errs[1e-6] < errs[1e-4], errs
     assert errs[1e-8] < 1e-6, errs
 
 
-def test_instances_do_not_interfere():
-    a, b = started(name="a"), started(name="b")
-    b.set({"load_torque": 30.0, "pump4_on": False})
-    solo = started(name="solo")
+def test_instances_do_not_interfere(model):
+    a, b = started(model, name="a"), started(model, name="b")
+    b.set({"load_torque": 30.0, **model.change})
+    solo = started(model, name="solo")
     for k in range(200):
         for inst in (a, b, solo):
             inst.fmu.doStep(k * 1e-3, 1e-3)
@@ -206,8 +238,9 @@ def test_instances_do_not_interfere():
         inst.free()
 
 
-def test_fmpy_simulate_fmu_runs_the_default_experiment():
-    res = simulate_fmu(str(harness.FMU), start_values={"pump_speed": STARTUP["inputs"]["pump_speed"]})
+def test_fmpy_simulate_fmu_runs_the_default_experiment(model):
+    sc = model.startup
+    res = simulate_fmu(str(model.fmu), start_values={"pump_speed": sc["inputs"]["pump_speed"]})
     assert res["time"][-1] == pytest.approx(2.0)
-    ref = harness.load_reference("startup")
+    ref = harness.load_reference(model.startup_name)
     assert res["motor_speed"][-1] == pytest.approx(ref["motor_speed"][-1], rel=1e-5)

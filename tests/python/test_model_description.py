@@ -1,4 +1,5 @@
-"""modelDescription.xml against the interface contract of MODEL.md."""
+"""modelDescription.xml of both FMUs against their interface contracts:
+MODEL.md for the digital one, docs/HydrostaticTransmission.md for the other."""
 
 import math
 import zipfile
@@ -9,8 +10,7 @@ from fmpy.validation import validate_fmu
 
 import harness
 
-MD = read_model_description(str(harness.FMU))
-VARS = {v.name: v for v in MD.modelVariables}
+HST = "HydrostaticTransmission"
 
 # MODEL.md's interface tables, written out here independently of variables.toml.
 INPUTS = {
@@ -53,25 +53,64 @@ PARAMETERS = {
     "makeup_conductance": (1e-5, "m3/(s.Pa0.5)"),
 }
 
+# docs/HydrostaticTransmission.md: the same, but for the pump.
+DIGITAL_ONLY = {f"pump{i}_on" for i in range(1, 5)} | {f"pump{i}_displacement" for i in range(1, 5)} | {
+    "switching_time_constant"}
+HST_INPUTS = {k: v for k, v in INPUTS.items() if k not in DIGITAL_ONLY}
+HST_INPUTS["displacement_command"] = ("Real", "continuous", "1", 1.0)
+HST_PARAMETERS = {k: v for k, v in PARAMETERS.items() if k not in DIGITAL_ONLY}
+HST_PARAMETERS.update({
+    "max_displacement": (30 * CM3_PER_REV, "m3/rad"),
+    "displacement_time_constant": (0.05, "s"),
+    "pump_leakage": (2.7e-12, "m3/(s.Pa)"),
+})
+EXPECTED = {
+    harness.DIGITAL: (INPUTS, PARAMETERS),
+    HST: (HST_INPUTS, HST_PARAMETERS),
+}
+CASES = [(m, kind, name) for m, (i, p) in EXPECTED.items()
+         for kind, table in (("input", i), ("parameter", p)) for name in table]
 
-def test_fmpy_validate_finds_no_problem():
-    assert validate_fmu(str(harness.FMU)) == []
+
+def md_of(model):
+    return read_model_description(str(model.fmu))
 
 
-def test_archive_layout():
-    with zipfile.ZipFile(harness.FMU) as z:
+def vars_of(model):
+    return {v.name: v for v in md_of(model).modelVariables}
+
+
+def test_fmpy_validate_finds_no_problem(model):
+    assert validate_fmu(str(model.fmu)) == []
+
+
+def test_archive_layout(model):
+    with zipfile.ZipFile(model.fmu) as z:
         names = set(z.namelist())
-        assert {"modelDescription.xml", "binaries/linux64/DigitalHydrostaticTransmission.so",
+        assert {"modelDescription.xml", f"binaries/linux64/{model.id}.so",
                 "documentation/index.html"} <= names
         doc = z.read("documentation/index.html").decode()
-    for v in VARS:
+    for v in vars_of(model):
         assert f"<code>{v}</code>" in doc, f"{v} is not documented"
-    assert "from fmpy import" in doc and "Equations" in doc
+    assert "from fmpy import" in doc and "Equations" in doc and f"<h1>{model.id}</h1>" in doc
 
 
-def test_co_simulation_capabilities():
+def test_the_two_fmus_share_value_references_and_differ_in_the_pump():
+    d = vars_of(harness.MODELS[harness.DIGITAL])
+    h = vars_of(harness.MODELS[HST])
+    assert md_of(harness.MODELS[harness.DIGITAL]).guid != md_of(harness.MODELS[HST]).guid
+    shared = set(d) & set(h)
+    assert set(d) - shared == DIGITAL_ONLY
+    assert set(h) - shared == {"displacement_command", "max_displacement", "displacement_time_constant"}
+    for name in shared:
+        assert d[name].valueReference == h[name].valueReference, name
+        assert d[name].unit == h[name].unit, name
+
+
+def test_co_simulation_capabilities(model):
+    MD = md_of(model)
     cs = MD.coSimulation
-    assert cs.modelIdentifier == "DigitalHydrostaticTransmission"
+    assert cs.modelIdentifier == model.id
     assert cs.canHandleVariableCommunicationStepSize
     assert not cs.canBeInstantiatedOnlyOncePerProcess
     assert MD.fmiVersion == "2.0"
@@ -79,10 +118,10 @@ def test_co_simulation_capabilities():
     assert tuple(float(x) for x in (de.startTime, de.stopTime, de.tolerance, de.stepSize)) == (0.0, 2.0, 1e-6, 1e-3)
 
 
-@pytest.mark.parametrize("name", INPUTS)
-def test_inputs(name):
-    typ, variability, unit, start = INPUTS[name]
-    v = VARS[name]
+@pytest.mark.parametrize("ident,name", [(m, n) for m, k, n in CASES if k == "input"])
+def test_inputs(ident, name):
+    typ, variability, unit, start = EXPECTED[ident][0][name]
+    v = vars_of(harness.MODELS[ident])[name]
     assert (v.causality, v.type, v.variability) == ("input", typ, variability)
     if typ == "Real":
         assert v.unit == unit
@@ -92,25 +131,30 @@ def test_inputs(name):
     assert v.description
 
 
-def test_input_bounds():
+def test_input_bounds(model):
+    VARS = vars_of(model)
+    if model.id == HST:
+        c = VARS["displacement_command"]
+        assert (float(c.min), float(c.max)) == (0.0, 1.0)
     assert float(VARS["pump_speed"].min) == 0.0
     assert float(VARS["load_torque"].min) == 0.0
     assert (float(VARS["valve_opening"].min), float(VARS["valve_opening"].max)) == (0.0, 1.0)
     assert VARS["pump_speed"].displayUnit == "rpm"
 
 
+@pytest.mark.parametrize("ident", EXPECTED)
 @pytest.mark.parametrize("name", OUTPUTS)
-def test_outputs(name):
-    v = VARS[name]
+def test_outputs(ident, name):
+    v = vars_of(harness.MODELS[ident])[name]
     assert (v.causality, v.type, v.variability) == ("output", "Real", "continuous")
     assert v.unit == OUTPUTS[name]
     assert v.description
 
 
-@pytest.mark.parametrize("name", PARAMETERS)
-def test_parameters(name):
-    start, unit = PARAMETERS[name]
-    v = VARS[name]
+@pytest.mark.parametrize("ident,name", [(m, n) for m, k, n in CASES if k == "parameter"])
+def test_parameters(ident, name):
+    start, unit = EXPECTED[ident][1][name]
+    v = vars_of(harness.MODELS[ident])[name]
     assert v.causality == "parameter" and v.variability in ("fixed", "tunable")
     if unit is None:
         assert v.type == "Boolean" and v.start in (True, "true")
@@ -120,7 +164,8 @@ def test_parameters(name):
     assert v.description
 
 
-def test_units_have_base_exponents_and_display_units():
+def test_units_have_base_exponents_and_display_units(model):
+    MD = md_of(model)
     units = {u.name: u for u in MD.unitDefinitions}
     pa = units["Pa"].baseUnit
     assert (pa.kg, pa.m, pa.s) == (1, -1, -2)
@@ -134,7 +179,8 @@ def test_units_have_base_exponents_and_display_units():
             assert v.unit in units, v.name
 
 
-def test_model_structure():
+def test_model_structure(model):
+    MD = md_of(model)
     outs = {u.variable.name: u for u in MD.outputs}
     assert set(OUTPUTS) <= set(outs)
     direct = {u.variable.name: {d.name for d in u.dependencies} for u in MD.outputs}
@@ -142,7 +188,8 @@ def test_model_structure():
     assert direct["pump_pressure"] == {"pump_pressure"}
     assert direct["E_pump"] == {"E_pump"}
     assert direct["valve_flow"] == {"valve_opening", "pump_pressure", "motor_pressure"}
-    assert direct["pump_flow"] == {"pump_speed", "pump1_on", "pump2_on", "pump3_on", "pump4_on"}
+    pump_inputs = {"displacement_command"} if model.id == HST else {f"pump{i}_on" for i in range(1, 5)}
+    assert direct["pump_flow"] == {"pump_speed"} | pump_inputs
     states = [d.variable.derivative.name for d in MD.derivatives]
     assert states == ["pump_pressure", "motor_pressure", "motor_speed", "relief_lag_flow", "E_pump",
                       "E_load", "E_relief", "E_valve", "E_leakage", "E_friction", "E_makeup"]

@@ -9,12 +9,16 @@ import pytest
 from fmpy.fmi2 import FMU2Model, fmi2Error
 
 import harness
-from test_fmi_calls import STARTUP, status_of
+from test_fmi_calls import status_of
 from test_reference import OUTPUTS, deviation
 
 STATES = ["pump_pressure", "motor_pressure", "motor_speed", "relief_lag_flow", "E_pump", "E_load",
           "E_relief", "E_valve", "E_leakage", "E_friction", "E_makeup"]
-REAL_INPUTS = ["pump_speed", "valve_opening", "load_torque"]
+BASE_INPUTS = ["pump_speed", "valve_opening", "load_torque"]
+
+
+def real_inputs(model):
+    return BASE_INPUTS + (["displacement_command"] if model.has("displacement_command") else [])
 
 _me = {}
 NS = len(STATES)
@@ -76,9 +80,9 @@ def test_model_exchange_and_co_simulation_agree(name):
 class ME:
     """An FMU2Model instance driven by hand."""
 
-    def __init__(self):
+    def __init__(self, model=harness.MODELS[harness.DIGITAL]):
         inst = harness.Instance.__new__(harness.Instance)
-        base = harness.Instance(name="probe")
+        base = harness.Instance(model.fmu, name="probe")
         self.md, self.vars = base.md, base.vars
         base.free()
         self.log = harness.Log()
@@ -93,20 +97,22 @@ class ME:
         return self.vars[n].valueReference
 
 
-def started_me():
-    m = ME()
+def started_me(model=harness.MODELS[harness.DIGITAL], params=None):
+    m = ME(model)
     f = m.fmu
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    f.setReal([m.vr("pump_speed")], [STARTUP["inputs"]["pump_speed"]])
+    for name, value in (params or {}).items():
+        f.setReal([m.vr(name)], [value])
+    f.setReal([m.vr("pump_speed")], [model.startup["inputs"]["pump_speed"]])
     f.exitInitializationMode()
     f.newDiscreteStates()
     f.enterContinuousTimeMode()
     return m
 
 
-def test_model_exchange_state_machine():
-    m = ME()
+def test_model_exchange_state_machine(model):
+    m = ME(model)
     f = m.fmu
     x = np.zeros(NS)
     assert status_of(lambda: get_derivatives(f)) == fmi2Error
@@ -137,8 +143,8 @@ def test_model_exchange_state_machine():
     f.freeInstance()
 
 
-def test_model_exchange_calls_are_refused_by_a_co_simulation_instance():
-    inst = harness.Instance()
+def test_model_exchange_calls_are_refused_by_a_co_simulation_instance(model):
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
@@ -154,8 +160,8 @@ def test_model_exchange_calls_are_refused_by_a_co_simulation_instance():
     inst.free()
 
 
-def test_a_stuck_shaft_breaks_away_in_event_mode():
-    m = started_me()
+def test_a_stuck_shaft_breaks_away_in_event_mode(model):
+    m = started_me(model)
     f = m.fmu
     x = get_states(f)
     assert x[2] == 0.0
@@ -188,9 +194,13 @@ def fd_check(get, set_known, knowns, unknowns, analytic, x0, scale):
     return worst
 
 
-def test_directional_derivatives_model_exchange():
-    m = started_me()
+def test_directional_derivatives_model_exchange(model):
+    # An ideal displacement actuator, so that the command moves the
+    # derivatives at once and its column is not trivially zero.
+    params = {"displacement_time_constant": 0.0} if model.has("displacement_command") else {}
+    m = started_me(model, params)
     f = m.fmu
+    REAL_INPUTS = real_inputs(model)
     # A state in the middle of the start-up transient, away from switchings.
     x0 = np.array([2.1e7, 2.05e7, 80.0, 5e-5, 300.0, 100.0, 10.0, 20.0, 40.0, 5.0, 0.0])
     f.setTime(0.02)
@@ -215,6 +225,8 @@ def test_directional_derivatives_model_exchange():
     # And by the Real inputs.
     u0 = np.array(f.getReal([m.vr(u) for u in REAL_INPUTS]))
     u0[1] = 0.8  # inside the valve opening's range, away from the clamp
+    if len(u0) > 3:
+        u0[3] = 0.8  # likewise the displacement command
 
     def set_input(j, v):
         u = u0.copy()
@@ -223,16 +235,19 @@ def test_directional_derivatives_model_exchange():
 
     set_input(0, u0[0])
     assert fd_check(get, set_input, [m.vr(u) for u in REAL_INPUTS], None, analytic, u0, np.abs(u0)) < 1e-5
+    if len(u0) > 3:
+        assert analytic(m.vr("displacement_command"))[0] > 0  # der(pump_pressure)
     f.terminate()
     f.freeInstance()
 
 
-def test_directional_derivatives_co_simulation():
-    inst = harness.Instance()
+def test_directional_derivatives_co_simulation(model):
+    REAL_INPUTS = real_inputs(model)
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    inst.set(STARTUP["inputs"])
+    inst.set(model.startup["inputs"])
     inst.set({"valve_opening": 0.7})
     f.exitInitializationMode()
     for k in range(40):
@@ -257,25 +272,26 @@ def test_directional_derivatives_co_simulation():
     inst.free()
 
 
-def test_energy_balance_closes_in_model_exchange():
+@pytest.mark.parametrize("name", ["idle_restart", "hst_idle_restart"])
+def test_energy_balance_closes_in_model_exchange(name):
     # Here the importer's integrator sets the accuracy: CVode at rtol 1e-8
     # holds the energies to its absolute tolerance, rtol times their
     # nominal (1e4 J), so the balance closes to about 1e-5, not 1e-6.
-    res = me_run("idle_restart")
+    res = me_run(name)
     supplied = res["E_pump"] + res["E_makeup"]
     spent = sum(res[n] for n in ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"])
     spent = spent + res["E_stored"] - res["E_stored"][0]
     assert np.max(np.abs(supplied - spent) / np.maximum(res["E_pump"], 1.0)) < 1e-5
 
 
-def test_a_co_simulation_state_is_not_set_into_a_model_exchange_instance():
-    cs = harness.Instance(name="cs")
+def test_a_co_simulation_state_is_not_set_into_a_model_exchange_instance(model):
+    cs = harness.Instance(model.fmu, name="cs")
     cs.fmu.setupExperiment(startTime=0.0)
     cs.fmu.enterInitializationMode()
     cs.fmu.exitInitializationMode()
     cs.fmu.doStep(0.0, 1e-3)
     blob = cs.fmu.serializeFMUstate(cs.fmu.getFMUstate())
-    m = started_me()
+    m = started_me(model)
     s = m.fmu.deSerializeFMUstate(blob)
     before = get_states(m.fmu)
     assert status_of(lambda: m.fmu.setFMUstate(s)) == fmi2Error

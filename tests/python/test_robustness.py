@@ -1,6 +1,6 @@
 """Every FMI 2.0 co-simulation promise: FMU state, bad input, faults, many
 instances. Each refused call is checked for its status, its logged reason
-and the intact state afterwards."""
+and the intact state afterwards. Tests that take `model` run for each FMU."""
 
 import random
 import struct
@@ -12,7 +12,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2LastSuccessfulTime, fmi2DoStepStatus
 
 import harness
-from test_fmi_calls import STARTUP, started, status_of
+from test_fmi_calls import started, status_of
 from test_reference import OUTPUTS
 
 LOSSES = ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"]
@@ -29,13 +29,16 @@ def run_steps(inst, k0, k1, dt=1e-3, schedule=None):
     return np.array(rows)
 
 
-SCHED = {600: {"pump4_on": False, "load_torque": 40.0}, 800: {"pump4_on": True, "valve_opening": 0.4}}
+def sched(model):
+    """Input changes during a run: less flow and load, then full flow throttled."""
+    return {600: {**model.change, "load_torque": 40.0}, 800: {**model.undo, "valve_opening": 0.4}}
 
 
 # ------------------------------------------------------------------ FMU state
 
-def test_restoring_a_state_replays_bit_for_bit():
-    inst = started()
+def test_restoring_a_state_replays_bit_for_bit(model):
+    SCHED = sched(model)
+    inst = started(model)
     run_steps(inst, 0, 500, schedule=SCHED)
     s = inst.fmu.getFMUstate()
     first = run_steps(inst, 500, 1000, schedule=SCHED)
@@ -49,12 +52,13 @@ def test_restoring_a_state_replays_bit_for_bit():
     inst.free()
 
 
-def test_a_serialized_state_continues_identically_in_a_fresh_instance():
-    a = started(name="a")
+def test_a_serialized_state_continues_identically_in_a_fresh_instance(model):
+    SCHED = sched(model)
+    a = started(model, name="a")
     run_steps(a, 0, 700, schedule=SCHED)
     blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
     expected = run_steps(a, 700, 1200, schedule=SCHED)
-    b = harness.Instance(name="b")
+    b = harness.Instance(model.fmu, name="b")
     s = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(s)
     assert np.array_equal(run_steps(b, 700, 1200, schedule=SCHED), expected)
@@ -86,11 +90,22 @@ def refuses(inst, blob, reason):
     assert inst.get(OUTPUTS) == before
 
 
-def test_bad_blobs_are_refused_and_the_instance_keeps_its_state():
-    inst = started()
+def test_a_state_of_the_other_model_is_refused():
+    digital = started(name="digital")
+    hst = started(harness.MODELS["HydrostaticTransmission"], name="hst")
+    run_steps(digital, 0, 50)
+    run_steps(hst, 0, 50)
+    refuses(hst, digital.fmu.serializeFMUstate(digital.fmu.getFMUstate()), "another model")
+    refuses(digital, hst.fmu.serializeFMUstate(hst.fmu.getFMUstate()), "another model")
+    digital.free()
+    hst.free()
+
+
+def test_bad_blobs_are_refused_and_the_instance_keeps_its_state(model):
+    inst = started(model)
     run_steps(inst, 0, 300)
     good = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
-    reference_run = started(name="reference")
+    reference_run = started(model, name="reference")
     run_steps(reference_run, 0, 300)
 
     for n in (0, 5, 12, 40, len(good) // 2, len(good) - 1):
@@ -123,8 +138,8 @@ def test_bad_blobs_are_refused_and_the_instance_keeps_its_state():
     reference_run.free()
 
 
-def test_foreign_or_freed_state_pointers_are_refused():
-    a, b = started(name="a"), started(name="b")
+def test_foreign_or_freed_state_pointers_are_refused(model):
+    a, b = started(model, name="a"), started(model, name="b")
     s = a.fmu.getFMUstate()
     assert status_of(lambda: b.fmu.setFMUstate(s)) == fmi2Error
     assert "not an FMU state of this instance" in b.log.text()
@@ -143,9 +158,12 @@ def test_foreign_or_freed_state_pointers_are_refused():
     ("relief_time_constant", -0.2), ("switching_time_constant", -1e-3), ("pump_leakage", -1e-12),
     ("valve_conductance", -7e-7), ("makeup_conductance", -1.0), ("laminar_pressure", 0.0),
     ("relief_pressure", float("nan")), ("relief_gain", float("inf")),
+    ("max_displacement", 0.0), ("displacement_time_constant", -0.05),
 ])
-def test_non_physical_parameters_are_refused(name, bad):
-    inst = harness.Instance()
+def test_non_physical_parameters_are_refused(name, bad, model):
+    if not model.has(name):
+        pytest.skip(f"{model} has no {name}")
+    inst = harness.Instance(model.fmu)
     old = None
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
@@ -161,9 +179,12 @@ def test_non_physical_parameters_are_refused(name, bad):
 @pytest.mark.parametrize("name,value,clamped", [
     ("valve_opening", 1.7, 1.0), ("valve_opening", -0.2, 0.0),
     ("pump_speed", -10.0, 0.0), ("load_torque", -5.0, 0.0),
+    ("displacement_command", 1.3, 1.0), ("displacement_command", -0.5, 0.0),
 ])
-def test_inputs_beyond_their_bounds_are_clamped_with_a_warning(name, value, clamped):
-    inst = started()
+def test_inputs_beyond_their_bounds_are_clamped_with_a_warning(name, value, clamped, model):
+    if not model.has(name):
+        pytest.skip(f"{model} has no {name}")
+    inst = started(model)
     inst.fmu.setReal([inst.vr(name)], [value])
     assert inst.get([name])[0] == clamped
     assert any(s == 1 and "clamped" in m for s, _, m in inst.log.messages)
@@ -171,8 +192,8 @@ def test_inputs_beyond_their_bounds_are_clamped_with_a_warning(name, value, clam
     inst.free()
 
 
-def test_integer_parameter_checks():
-    inst = harness.Instance()
+def test_integer_parameter_checks(model):
+    inst = harness.Instance(model.fmu)
     vr = inst.vr("max_internal_steps")
     assert inst.fmu.getInteger  # present
     assert status_of(lambda: inst.fmu.setInteger([vr], [0])) == fmi2Error
@@ -182,8 +203,8 @@ def test_integer_parameter_checks():
     inst.free()
 
 
-def test_null_arrays_and_unknown_references():
-    inst = started()
+def test_null_arrays_and_unknown_references(model):
+    inst = started(model)
     f = inst.fmu
     assert status_of(lambda: f.fmi2GetReal(f.component, None, 3, None)) == fmi2Error
     assert "NULL array" in inst.log.text()
@@ -195,8 +216,8 @@ def test_null_arrays_and_unknown_references():
     inst.free()
 
 
-def test_every_call_in_a_wrong_state_is_refused():
-    inst = harness.Instance()
+def test_every_call_in_a_wrong_state_is_refused(model):
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     for call in (lambda: f.doStep(0.0, 1e-3), lambda: f.exitInitializationMode(), lambda: f.terminate(),
                  lambda: f.getStatus(fmi2DoStepStatus), lambda: f.getReal([1])):
@@ -208,13 +229,13 @@ def test_every_call_in_a_wrong_state_is_refused():
 
 # ------------------------------------------------------------------ faults
 
-def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable():
-    inst = harness.Instance()
+def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable(model):
+    inst = harness.Instance(model.fmu)
     f = inst.fmu
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     f.setInteger([inst.vr("max_internal_steps")], [40])
-    inst.set(STARTUP["inputs"])
+    inst.set(model.startup["inputs"])
     f.exitInitializationMode()
     for k in range(100):
         f.doStep(k * 1e-3, 1e-3)
@@ -240,8 +261,8 @@ def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable():
 
 # ------------------------------------------------------------------ many instances
 
-def solo(load):
-    inst = started(name=f"solo{load}")
+def solo(load, model=harness.MODELS[harness.DIGITAL]):
+    inst = started(model, name=f"solo{load}")
     inst.set({"load_torque": load})
     out = run_steps(inst, 0, 300)
     inst.free()
@@ -267,12 +288,15 @@ def test_dozens_of_instances_interleaved_match_solo_runs():
 
 
 def test_instances_in_parallel_threads_match_solo_runs():
+    """Both models at once: one binary's instances of either, in threads."""
+    hst = harness.MODELS["HydrostaticTransmission"]
     loads = [30.0, 45.0, 60.0, 75.0, 90.0, 10.0, 50.0, 65.0]
-    expected = {load: solo(load) for load in loads}
+    model_of = {load: hst if i % 2 else harness.MODELS[harness.DIGITAL] for i, load in enumerate(loads)}
+    expected = {load: solo(load, model_of[load]) for load in loads}
     results = {}
 
     def work(load):
-        results[load] = solo(load)
+        results[load] = solo(load, model_of[load])
 
     threads = [threading.Thread(target=work, args=(load,)) for load in loads]
     for t in threads:
@@ -285,11 +309,12 @@ def test_instances_in_parallel_threads_match_solo_runs():
 
 # ------------------------------------------------------------------ soak
 
-def test_soak_ten_minutes_of_random_duty():
-    """600 s of random pump codes, loads, valve openings and shaft speeds at
-    10 ms communication steps: every output finite, the balance closed."""
+def test_soak_ten_minutes_of_random_duty(model):
+    """600 s of random pump codes (or displacements), loads, valve openings and
+    shaft speeds at 10 ms communication steps: every output finite, the
+    balance closed."""
     rng = random.Random(2026)
-    inst = started()
+    inst = started(model)
     f = inst.fmu
     dt, n = 1e-2, 60000
     names = ["E_pump", "E_makeup", "E_stored"] + LOSSES
@@ -297,7 +322,10 @@ def test_soak_ten_minutes_of_random_duty():
     for k in range(n):
         if k % 37 == 0:
             code = rng.randrange(16)
-            inst.set({f"pump{i + 1}_on": bool(code >> i & 1) for i in range(4)})
+            if model.has("pump1_on"):
+                inst.set({f"pump{i + 1}_on": bool(code >> i & 1) for i in range(4)})
+            else:
+                inst.set({"displacement_command": code / 15})
         if k % 101 == 0:
             inst.set({"load_torque": rng.uniform(0, 100), "valve_opening": rng.uniform(0, 1)})
         if k % 293 == 0:

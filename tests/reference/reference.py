@@ -1,9 +1,13 @@
 #!/usr/bin/env python3
-"""Independent reference implementation (test oracle) of the "digital"
-hydrostatic transmission model of shared/MODEL.md.
+"""Independent reference implementation (test oracle) of the two
+hydrostatic transmission models: the "digital" one of shared/MODEL.md
+(DigitalHydrostaticTransmission, four switched gear pumps) and the
+variable-displacement one of docs/HydrostaticTransmission.md
+(HydrostaticTransmission).  A scenario's optional "model" field selects
+the model (default DigitalHydrostaticTransmission).
 
-Written from the physics contract (MODEL.md) and tests/scenarios.json only;
-it shares no code with the Rust FMU.
+Written from the physics contracts (MODEL.md, docs/HydrostaticTransmission.md)
+and tests/scenarios.json only; it shares no code with the Rust FMUs.
 
 Environment used to produce the committed CSVs (see requirements.txt):
     Python 3.11.7, numpy 2.4.6, scipy 1.17.1
@@ -15,6 +19,7 @@ Usage (from the repository root):
     python tests/reference/reference.py --rtol 1e-10    # tolerance (default)
     python tests/reference/reference.py --check         # self-checks (Jacobian vs FD, ...)
     python tests/reference/reference.py --convergence   # rtol 1e-8 / 1e-10 / 1e-11 study
+    python tests/reference/reference.py --only startup --outdir /tmp/x  # write elsewhere
 
 Method
 ------
@@ -43,6 +48,15 @@ Method
 * Valve positions y_i are states (T_v dy_i/dt = s_i - y_i); with
   switching_time_constant = 0 they are held at y_i = s_i, set at every input
   change.
+* HydrostaticTransmission: the one swash-plate position y_d takes the place
+  of y_1..y_4 (states x = [p_p, p_s, w_s, Q_z, y_d, E_...]), with
+  T_d dy_d/dt = s - y_d, s = clamp(displacement_command, 0, 1)
+  (displacement_time_constant = 0: y_d = s, set at every input change),
+  Q_p = w_p D_max y_d, pump_torque = p_p D_max y_d, and its own defaults
+  (max_displacement, displacement_time_constant, pump_leakage 2.7e-12).
+  It is the same code with one actuator state of displacement D_max instead
+  of four of q_1..q_4; everything downstream of the pump is shared.  Its CSVs
+  have the same columns except that "yd" replaces "y1".."y4".
 * Inputs: a change at t_k is in force from t_k; each change (and every ramp
   sample) starts a new segment, and the outputs written at t_k use the inputs
   of t_k and the state at t_k.
@@ -61,6 +75,7 @@ import gzip
 import json
 import math
 import os
+import re
 import sys
 import time
 
@@ -101,18 +116,45 @@ DEFAULTS = {
 INPUT_NAMES = ["pump1_on", "pump2_on", "pump3_on", "pump4_on",
                "pump_speed", "valve_opening", "load_torque"]
 
-# state indices
-PP, PS, W, QZ, Y0 = 0, 1, 2, 3, 4
-EPUMP, ELOAD, ERELIEF, EVALVE, ELEAK, EFRIC, EMAKEUP = range(8, 15)
-NX = 15
-# nominal scales (atol = rtol * nominal)
-NOMINAL = np.array([1e7, 1e7, 100.0, 1e-3, 1.0, 1.0, 1.0, 1.0] + [1e4] * 7)
+# The variable-displacement pump (docs/HydrostaticTransmission.md): no
+# pump1..4_displacement, no switching_time_constant; max_displacement =
+# 30 cm3/rev, displacement_time_constant, and its own pump_leakage default.
+DIGITAL = "DigitalHydrostaticTransmission"
+HST = "HydrostaticTransmission"
+HST_DEFAULTS = {k: v for k, v in DEFAULTS.items()
+                if not re.fullmatch(r"pump\d_displacement", k)
+                and k != "switching_time_constant"}
+HST_DEFAULTS.update({
+    "max_displacement": 4.7746482927568605e-6,
+    "displacement_time_constant": 0.05,
+    "pump_leakage": 2.7e-12,
+})
+HST_INPUT_NAMES = ["displacement_command", "pump_speed", "valve_opening",
+                   "load_torque"]
+MODELS = {DIGITAL: (DEFAULTS, INPUT_NAMES), HST: (HST_DEFAULTS, HST_INPUT_NAMES)}
 
-COLUMNS = ["time", "pump_pressure", "motor_pressure", "motor_speed",
-           "relief_flow", "pump_flow", "valve_flow", "pump_torque",
-           "motor_torque", "E_pump", "E_load", "E_relief", "E_valve",
-           "E_leakage", "E_friction", "E_makeup", "E_stored", "efficiency",
-           "y1", "y2", "y3", "y4"]
+# state indices: p_p, p_s, w_s, Q_z, then the ny actuator positions (digital:
+# y_1..y_4, HydrostaticTransmission: y_d) at Y0 .. Y0+ny-1, then the 7
+# energy quadratures at E0 + EPUMP .. E0 + EMAKEUP, E0 = Y0 + ny (a model's
+# E0, nx and nominal scales are attributes of the Model)
+PP, PS, W, QZ, Y0 = 0, 1, 2, 3, 4
+EPUMP, ELOAD, ERELIEF, EVALVE, ELEAK, EFRIC, EMAKEUP = range(7)
+NE = 7
+
+OUT_COLUMNS = ["time", "pump_pressure", "motor_pressure", "motor_speed",
+               "relief_flow", "pump_flow", "valve_flow", "pump_torque",
+               "motor_torque", "E_pump", "E_load", "E_relief", "E_valve",
+               "E_leakage", "E_friction", "E_makeup", "E_stored", "efficiency"]
+COLUMNS = OUT_COLUMNS + ["y1", "y2", "y3", "y4"]          # digital model
+HST_COLUMNS = OUT_COLUMNS + ["yd"]                        # HydrostaticTransmission
+
+
+def scenario_model(scn):
+    m = scn.get("model", DIGITAL)
+    if m not in MODELS:
+        raise ValueError("scenario %r: unknown model %r (known: %s)"
+                         % (scn.get("name"), m, ", ".join(MODELS)))
+    return m
 
 # modes: (stuck, relief_open, makeup_p_active, makeup_s_active)
 STUCK, RELIEF, MUP, MUS = range(4)
@@ -138,14 +180,31 @@ def sgn_eff(g, gdot, tol):
 
 
 class Model:
-    def __init__(self, params):
-        p = dict(DEFAULTS)
+    def __init__(self, params, kind=DIGITAL):
+        defaults, self.input_names = MODELS[kind]
+        self.kind = kind
+        p = dict(defaults)
         for k, v in params.items():
             if k not in p:
-                raise KeyError("unknown parameter %r" % k)
+                raise KeyError("unknown parameter %r of %s" % (k, kind))
             p[k] = v
         self.p = p
-        self.q = np.array([p["pump%d_displacement" % i] for i in range(1, 5)], float)
+        if kind == HST:
+            # one actuator: the swash plate, y_d a fraction of D_max
+            self.q = np.array([p["max_displacement"]], float)
+            # actuator time constant: T_d
+            self.Tv = p["displacement_time_constant"]
+            self.columns = HST_COLUMNS
+        else:
+            self.q = np.array([p["pump%d_displacement" % i] for i in range(1, 5)], float)
+            # actuator time constant: T_v
+            self.Tv = p["switching_time_constant"]
+            self.columns = COLUMNS
+        self.ny = len(self.q)
+        self.E0 = Y0 + self.ny
+        self.nx = self.E0 + NE
+        # nominal scales (atol = rtol * nominal)
+        self.nominal = np.array([1e7, 1e7, 100.0, 1e-3] + [1.0] * self.ny + [1e4] * NE)
         self.qs = p["motor_displacement"]
         self.I = p["motor_inertia"]
         self.R0 = p["motor_viscous_friction"]
@@ -160,7 +219,6 @@ class Model:
         self.Tz = p["relief_time_constant"]
         # an inertial valve with T_z = 0 is the non-inertial one
         self.inertial = bool(p["relief_inertial"]) and self.Tz > 0.0
-        self.Tv = p["switching_time_constant"]
         self.dpt = p["laminar_pressure"]
         self.Gmu = p["makeup_conductance"]
         self.sqdpt = math.sqrt(self.dpt)
@@ -177,16 +235,18 @@ class Model:
         return (5.0 - 3.0 * (x / self.dpt) ** 2) / (4.0 * self.sqdpt)
 
     # ---- inputs -------------------------------------------------------
-    @staticmethod
-    def make_inputs(d):
-        s = np.array([1.0 if d["pump%d_on" % i] else 0.0 for i in range(1, 5)])
+    def make_inputs(self, d):
+        if self.kind == HST:
+            s = np.array([min(max(float(d["displacement_command"]), 0.0), 1.0)])
+        else:
+            s = np.array([1.0 if d["pump%d_on" % i] else 0.0 for i in range(1, 5)])
         u = min(max(float(d["valve_opening"]), 0.0), 1.0)
         return (s, float(d["pump_speed"]), u, float(d["load_torque"]))
 
     def initial_state(self, inp):
         s, wp, u, M = inp
-        x = np.zeros(NX)
-        x[Y0:Y0 + 4] = s
+        x = np.zeros(self.nx)
+        x[Y0:Y0 + self.ny] = s
         Qp = wp * float(np.dot(s, self.q))
         if Qp > 0.0:
             if u > 0.0:
@@ -209,7 +269,7 @@ class Model:
         stuck, ropen, mup, mus = modes
         pp, ps = x[PP], x[PS]
         w = 0.0 if stuck else x[W]
-        y = x[Y0:Y0 + 4]
+        y = x[Y0:Y0 + self.ny]
         qsum = float(np.dot(y, self.q))
         Qp = wp * qsum
         d = pp - ps
@@ -217,7 +277,7 @@ class Model:
         Qz = self.relief_flow(x, modes)
         Qmp = self.Gmu * self.f(-pp) if mup else 0.0
         Qms = self.Gmu * self.f(-ps) if mus else 0.0
-        dx = np.zeros(NX)
+        dx = np.zeros(self.nx)
         dx[PP] = (Qp - self.Gp * pp - Qr - Qz + Qmp) / self.Cp
         dx[PS] = (Qr - self.qs * w - self.Gs * ps + Qms) / self.Cs
         dx[W] = 0.0 if stuck else (self.qs * ps - M - self.R0 * w) / self.I
@@ -225,14 +285,15 @@ class Model:
             drive = self.Kz * (pp - self.po) if ropen else 0.0
             dx[QZ] = (drive - x[QZ]) / self.Tz
         if self.Tv > 0.0:
-            dx[Y0:Y0 + 4] = (s - y) / self.Tv
-        dx[EPUMP] = pp * Qp
-        dx[ELOAD] = M * w
-        dx[ERELIEF] = pp * Qz
-        dx[EVALVE] = d * Qr
-        dx[ELEAK] = self.Gp * pp * pp + self.Gs * ps * ps
-        dx[EFRIC] = self.R0 * w * w
-        dx[EMAKEUP] = pp * Qmp + ps * Qms
+            dx[Y0:Y0 + self.ny] = (s - y) / self.Tv
+        E = self.E0
+        dx[E + EPUMP] = pp * Qp
+        dx[E + ELOAD] = M * w
+        dx[E + ERELIEF] = pp * Qz
+        dx[E + EVALVE] = d * Qr
+        dx[E + ELEAK] = self.Gp * pp * pp + self.Gs * ps * ps
+        dx[E + EFRIC] = self.R0 * w * w
+        dx[E + EMAKEUP] = pp * Qmp + ps * Qms
         return dx
 
     def jac(self, t, x, inp, modes):
@@ -240,13 +301,14 @@ class Model:
         stuck, ropen, mup, mus = modes
         pp, ps = x[PP], x[PS]
         w = 0.0 if stuck else x[W]
-        y = x[Y0:Y0 + 4]
+        y = x[Y0:Y0 + self.ny]
         Qp = wp * float(np.dot(y, self.q))
         d = pp - ps
         fd = self.f(d)
         Qr = u * self.Gr * fd
         dQr = u * self.Gr * self.fp(d)          # dQr/dpp = -dQr/dps
-        J = np.zeros((NX, NX))
+        J = np.zeros((self.nx, self.nx))
+        E = self.E0
         A, B = 1.0 / self.Cp, 1.0 / self.Cs
         # relief
         if self.inertial:
@@ -270,7 +332,7 @@ class Model:
         J[PP, PS] = A * dQr
         if self.inertial:
             J[PP, QZ] = -A
-        J[PP, Y0:Y0 + 4] = A * wp * self.q
+        J[PP, Y0:Y0 + self.ny] = A * wp * self.q
         # motor line
         J[PS, PP] = B * dQr
         J[PS, PS] = B * (-dQr - self.Gs + dQms)
@@ -283,25 +345,25 @@ class Model:
                 J[QZ, PP] = self.Kz / self.Tz
             J[QZ, QZ] = -1.0 / self.Tz
         if self.Tv > 0.0:
-            for i in range(4):
+            for i in range(self.ny):
                 J[Y0 + i, Y0 + i] = -1.0 / self.Tv
         # energies
-        J[EPUMP, PP] = Qp
-        J[EPUMP, Y0:Y0 + 4] = pp * wp * self.q
+        J[E + EPUMP, PP] = Qp
+        J[E + EPUMP, Y0:Y0 + self.ny] = pp * wp * self.q
         if not stuck:
-            J[ELOAD, W] = M
-            J[EFRIC, W] = 2.0 * self.R0 * w
+            J[E + ELOAD, W] = M
+            J[E + EFRIC, W] = 2.0 * self.R0 * w
         if self.inertial:
-            J[ERELIEF, PP] = Qz
-            J[ERELIEF, QZ] = pp
+            J[E + ERELIEF, PP] = Qz
+            J[E + ERELIEF, QZ] = pp
         else:
-            J[ERELIEF, PP] = Qz + pp * dQz_pp
-        J[EVALVE, PP] = Qr + d * dQr
-        J[EVALVE, PS] = -(Qr + d * dQr)
-        J[ELEAK, PP] = 2.0 * self.Gp * pp
-        J[ELEAK, PS] = 2.0 * self.Gs * ps
-        J[EMAKEUP, PP] = Qmp + pp * dQmp
-        J[EMAKEUP, PS] = Qms + ps * dQms
+            J[E + ERELIEF, PP] = Qz + pp * dQz_pp
+        J[E + EVALVE, PP] = Qr + d * dQr
+        J[E + EVALVE, PS] = -(Qr + d * dQr)
+        J[E + ELEAK, PP] = 2.0 * self.Gp * pp
+        J[E + ELEAK, PS] = 2.0 * self.Gs * ps
+        J[E + EMAKEUP, PP] = Qmp + pp * dQmp
+        J[E + EMAKEUP, PS] = Qms + ps * dQms
         return J
 
     # ---- switching functions ----------------------------------------------
@@ -450,15 +512,15 @@ class Model:
         s, wp, u, M = inp
         pp, ps = x[PP], x[PS]
         w = 0.0 if modes[STUCK] else x[W]
-        y = x[Y0:Y0 + 4]
+        y = x[Y0:Y0 + self.ny]
         qsum = float(np.dot(y, self.q))
-        Epump = x[EPUMP]
+        E = self.E0
+        Epump = x[E + EPUMP]
         return [t, pp, ps, w, self.relief_flow(x, modes), wp * qsum,
                 u * self.Gr * self.f(pp - ps), pp * qsum, self.qs * ps,
-                Epump, x[ELOAD], x[ERELIEF], x[EVALVE], x[ELEAK], x[EFRIC],
-                x[EMAKEUP], self.stored(x),
-                (x[ELOAD] / Epump) if Epump > 0.0 else 0.0,
-                y[0], y[1], y[2], y[3]]
+                Epump, x[E + ELOAD], x[E + ERELIEF], x[E + EVALVE],
+                x[E + ELEAK], x[E + EFRIC], x[E + EMAKEUP], self.stored(x),
+                (x[E + ELOAD] / Epump) if Epump > 0.0 else 0.0] + list(y)
 
 
 # --------------------------------------------------------------------------
@@ -502,14 +564,32 @@ class Stats:
             self.event_list.append({"t": t, "kind": kd, "cause": cause})
 
 
+def check_input_names(scn, model):
+    """Every input a scenario sets must be an input of its model, and the
+    start values must set all of them."""
+    used = set(scn["inputs"])
+    for ch in scn.get("changes", []):
+        used |= set(ch["inputs"])
+    used |= {r["input"] for r in scn.get("ramps", [])}
+    bad = sorted(used - set(model.input_names))
+    if bad:
+        raise ValueError("scenario %r: %s not input(s) of %s"
+                         % (scn["name"], ", ".join(bad), model.kind))
+    missing = [k for k in model.input_names if k not in scn["inputs"]]
+    if missing:
+        raise ValueError("scenario %r: no start value for %s"
+                         % (scn["name"], ", ".join(missing)))
+
+
 def simulate(scn, dt, rtol=1e-10, sampling="exact"):
     N = int(round(scn["t_stop"] / dt))
-    model = Model(scn.get("parameters", {}))
-    atol = rtol * NOMINAL
+    model = Model(scn.get("parameters", {}), scenario_model(scn))
+    atol = rtol * model.nominal
+    check_input_names(scn, model)
     sched = build_schedule(scn, dt, N)
     stats = Stats()
 
-    inputs = {k: scn["inputs"][k] for k in INPUT_NAMES}
+    inputs = {k: scn["inputs"][k] for k in model.input_names}
     inputs.update(sched.get(0, {}))
     inp = model.make_inputs(inputs)
     x = model.initial_state(inp)
@@ -517,7 +597,7 @@ def simulate(scn, dt, rtol=1e-10, sampling="exact"):
     x, modes, sw = model.settle(0.0, x, inp, modes)
     stats.add(0.0, sw, "init")
 
-    out = np.empty((N + 1, len(COLUMNS)))
+    out = np.empty((N + 1, len(model.columns)))
     out[0] = model.outputs(0.0, x, inp, modes)
     if sampling == "exact":
         stops = list(range(1, N + 1))
@@ -604,7 +684,7 @@ def simulate(scn, dt, rtol=1e-10, sampling="exact"):
                 inputs = newd
                 inp = model.make_inputs(inputs)
                 if model.Tv == 0.0:
-                    x[Y0:Y0 + 4] = inp[0]
+                    x[Y0:Y0 + model.ny] = inp[0]
                 x, modes, sw = model.settle(tb, x, inp, modes)
                 stats.add(float(tb), sw, "input")
                 stats.segments += 1
@@ -653,8 +733,8 @@ def refine_event(model, integrate, kind, t_old, y_old, te, t_lo, t_hi, inp, mode
 # --------------------------------------------------------------------------
 # Reporting
 # --------------------------------------------------------------------------
-def balance_defect(out):
-    c = {n: i for i, n in enumerate(COLUMNS)}
+def balance_defect(out, columns=COLUMNS):
+    c = {n: i for i, n in enumerate(columns)}
     lhs = out[:, c["E_pump"]] + out[:, c["E_makeup"]]
     rhs = (out[:, c["E_load"]] + out[:, c["E_relief"]] + out[:, c["E_valve"]]
            + out[:, c["E_leakage"]] + out[:, c["E_friction"]]
@@ -665,8 +745,8 @@ def balance_defect(out):
     return float(np.max(np.abs(D))), float(np.max(np.abs(D)) / scale if scale > 0 else 0.0)
 
 
-def write_csv(path, out):
-    lines = [",".join(COLUMNS)]
+def write_csv(path, out, columns=COLUMNS):
+    lines = [",".join(columns)]
     for row in out:
         lines.append(",".join(repr(float(v)) for v in row))
     data = "\n".join(lines) + "\n"
@@ -684,11 +764,11 @@ def load_scenarios():
         return json.load(fh)
 
 
-def run(names, rtol, sampling, write=True):
+def run(names, rtol, sampling, write=True, outdir=HERE):
     doc = load_scenarios()
     dt = doc["dt"]
     allev = {}
-    evpath = os.path.join(HERE, "events.json")
+    evpath = os.path.join(outdir, "events.json")
     if names and os.path.exists(evpath):
         with open(evpath) as fh:
             allev = json.load(fh)
@@ -703,7 +783,8 @@ def run(names, rtol, sampling, write=True):
         t0 = time.time()
         out, st = simulate(scn, dt, rtol, sampling)
         el = time.time() - t0
-        dabs, drel = balance_defect(out)
+        columns = Model({}, scenario_model(scn)).columns
+        dabs, drel = balance_defect(out, columns)
         results[scn["name"]] = out
         evs = ", ".join("%s %d" % kv for kv in sorted(st.events.items()))
         print("%-20s %7.1f s  segments %4d  events: %s" % (scn["name"], el, st.segments, evs or "none"))
@@ -712,11 +793,11 @@ def run(names, rtol, sampling, write=True):
               % ("", st.solve_calls, st.nfev, st.njev, st.zero_length, dabs, drel))
         sys.stdout.flush()
         if write:
-            path = os.path.join(HERE, scn["name"] + ".csv")
-            size = write_csv(path, out)
+            path = os.path.join(outdir, scn["name"] + ".csv")
+            size = write_csv(path, out, columns)
             if size > 3_000_000:
                 os.remove(path)
-                write_csv(path + ".gz", out)
+                write_csv(path + ".gz", out, columns)
             elif os.path.exists(path + ".gz"):
                 os.remove(path + ".gz")
             allev[scn["name"]] = st.event_list
@@ -733,29 +814,38 @@ def check():
     rng = np.random.default_rng(1)
     worst = 0.0
     ok = True
-    for params in ({}, {"relief_inertial": False}, {"switching_time_constant": 0.0},
-                   {"relief_time_constant": 0.0}):
-        m = Model(params)
+    cases = [(DIGITAL, params) for params in (
+        {}, {"relief_inertial": False}, {"switching_time_constant": 0.0},
+        {"relief_time_constant": 0.0})]
+    cases += [(HST, params) for params in (
+        {}, {"relief_inertial": False}, {"displacement_time_constant": 0.0},
+        {"relief_time_constant": 0.0})]
+    for kind, params in cases:
+        m = Model(params, kind)
+        E = m.E0
         for trial in range(40):
-            x = np.zeros(NX)
+            x = np.zeros(m.nx)
             x[PP] = rng.choice([rng.uniform(-2e5, 2.5e7), rng.uniform(-2e4, 2e4)])
             x[PS] = x[PP] + rng.choice([rng.uniform(-3e6, 3e6), rng.uniform(-2e4, 2e4)])
             x[W] = rng.uniform(0, 150)
             x[QZ] = rng.uniform(0, 1e-3)
-            x[Y0:Y0 + 4] = rng.uniform(0, 1, 4)
+            x[Y0:Y0 + m.ny] = rng.uniform(0, 1, m.ny)
             # keep away from the C1 joints of f (|.| = dp_t), where the
             # second derivative jumps and a difference quotient is not exact
             while min(abs(abs(v) - m.dpt) for v in (x[PP] - x[PS], x[PP], x[PS])) < 50.0:
                 x[PS] += 137.0
-            x[EPUMP:] = rng.uniform(0, 1e4, 7)
-            inp = (rng.integers(0, 2, 4).astype(float), rng.uniform(0, 160),
-                   rng.uniform(0, 1), rng.uniform(0, 90))
+            x[E:] = rng.uniform(0, 1e4, NE)
+            if kind == HST:      # s = clamped displacement command
+                cmd = rng.uniform(0, 1, 1)
+            else:                # s_i in {0, 1}
+                cmd = rng.integers(0, 2, 4).astype(float)
+            inp = (cmd, rng.uniform(0, 160), rng.uniform(0, 1), rng.uniform(0, 90))
             for mi in range(16):
                 modes = tuple(bool(mi >> b & 1) for b in range(4))
                 J = m.jac(0.0, x, inp, modes)
                 Jn = np.zeros_like(J)
-                for j in range(NX):
-                    hj = 1e-4 * max(abs(x[j]), NOMINAL[j] * 1e-3)
+                for j in range(m.nx):
+                    hj = 1e-4 * max(abs(x[j]), m.nominal[j] * 1e-3)
                     if j in (PP, PS):
                         hj = min(hj, 1.0)
                     def cd(hh):
@@ -774,21 +864,24 @@ def check():
                 if e > float(os.environ.get("JTOL", "1e-6")):
                     ok = False
                     i, j = np.unravel_index(np.argmax(err), err.shape)
-                    print("Jacobian mismatch params=%s modes=%s at (%d,%d): %g vs %g"
-                          % (params, modes, i, j, J[i, j], Jn[i, j]))
+                    print("Jacobian mismatch %s params=%s modes=%s at (%d,%d): %g vs %g"
+                          % (kind, params, modes, i, j, J[i, j], Jn[i, j]))
                 # pointwise power balance of the rhs
                 dx = m.rhs(0.0, x, inp, modes)
                 xs = x.copy()
                 if modes[STUCK]:
                     xs[W] = 0.0
                 dEst = (m.I * xs[W] * dx[W] + m.Cp * x[PP] * dx[PP] + m.Cs * x[PS] * dx[PS])
-                bal = dx[EPUMP] + dx[EMAKEUP] - (dx[ELOAD] + dx[ERELIEF] + dx[EVALVE]
-                                                 + dx[ELEAK] + dx[EFRIC] + dEst)
-                mag = abs(dx[EPUMP]) + abs(dx[EVALVE]) + abs(dx[ELOAD]) + abs(dEst) + 1e-30
+                bal = dx[E + EPUMP] + dx[E + EMAKEUP] - (
+                    dx[E + ELOAD] + dx[E + ERELIEF] + dx[E + EVALVE]
+                    + dx[E + ELEAK] + dx[E + EFRIC] + dEst)
+                mag = (abs(dx[E + EPUMP]) + abs(dx[E + EVALVE]) + abs(dx[E + ELOAD])
+                       + abs(dEst) + 1e-30)
                 if abs(bal) > 1e-12 * mag:
                     ok = False
                     print("power balance mismatch", bal, mag)
-    print("Jacobian vs central differences: max row-relative error %.2e" % worst)
+    print("Jacobian vs central differences (both models): max row-relative error %.2e"
+          % worst)
     # f is C1 at the laminar joint and odd
     m = Model({})
     for x0 in (m.dpt, -m.dpt):
@@ -800,11 +893,71 @@ def check():
     print("f C1 at +-dp_t: ok")
     # initial pressure of the paper's start-up: (723e-6 / 7.23e-7)^2 = 1e6 Pa
     doc = load_scenarios()
-    s0 = next(s for s in doc["scenarios"] if s["name"] == "startup")
-    inp = Model.make_inputs(s0["inputs"])
-    x0 = Model({}).initial_state(inp)
-    print("startup: Q_p(0) = %.9e m3/s, p_p(0) = %.9e Pa" % (inp[1] * Model({}).q.sum(), x0[PP]))
-    if abs(x0[PP] - 1e6) > 1e-3:
+    for name in ("startup", "hst_startup"):
+        s0 = next((s for s in doc["scenarios"] if s["name"] == name), None)
+        if s0 is None:
+            print("%s: no such scenario" % name)
+            ok = False
+            continue
+        m = Model(s0.get("parameters", {}), scenario_model(s0))
+        inp = m.make_inputs(s0["inputs"])
+        x0 = m.initial_state(inp)
+        print("%s: Q_p(0) = %.9e m3/s, p_p(0) = %.9e Pa"
+              % (name, inp[1] * float(np.dot(inp[0], m.q)), x0[PP]))
+        if abs(x0[PP] - 1e6) > 1e-3:
+            ok = False
+    # every scenario: known model, parameters and input names
+    for scn in doc["scenarios"]:
+        try:
+            check_input_names(scn, Model(scn.get("parameters", {}), scenario_model(scn)))
+        except (KeyError, ValueError) as e:
+            ok = False
+            print("scenario %s: %s" % (scn["name"], e))
+    print("scenarios: models, parameters and input names: %s"
+          % ("ok" if ok else "see above"))
+    # HydrostaticTransmission: defaults (docs/HydrostaticTransmission.md) and
+    # the clamp of the displacement command
+    d, h = Model({}), Model({}, HST)
+    if (abs(h.q[0] - d.q.sum()) > 4 * EPS * h.q[0] or h.Gp != 2.7e-12
+            or h.Tv != 0.05 or h.ny != 1 or h.nx != 12):
+        ok = False
+        print("HydrostaticTransmission defaults wrong: D_max %r (digital sum %r), "
+              "G_p %r, T_d %r" % (h.q[0], d.q.sum(), h.Gp, h.Tv))
+    base = {"pump_speed": 150.0, "valve_opening": 1.0, "load_torque": 60.0}
+    for cmd, want in ((1.3, 1.0), (-0.5, 0.0), (0.25, 0.25), (1.0, 1.0), (0.0, 0.0)):
+        got = h.make_inputs(dict(base, displacement_command=cmd))[0]
+        if got.tolist() != [want]:
+            ok = False
+            print("displacement_command %r gives s = %r, not %r" % (cmd, got, want))
+    # everything downstream of the pump is the digital model's: with equal
+    # leakage, y_d = a and y_1..y_4 = a give the same derivatives of p_p, p_s,
+    # w_s, Q_z and the energies (up to the rounding of sum q_i vs D_max; the
+    # actuators' own lags T_d and T_v differ and are not compared)
+    d2, h2 = Model({"pump_leakage": 2.7e-12}), Model({}, HST)
+    worst_x = 0.0
+    for trial in range(200):
+        a = rng.uniform(0, 1)
+        xh = np.zeros(h2.nx)
+        xh[:4] = [rng.uniform(-1e5, 2.5e7), rng.uniform(-1e5, 2.5e7),
+                  rng.uniform(0, 150), rng.uniform(0, 1e-3)]
+        xh[Y0] = a
+        xd = np.zeros(d2.nx)
+        xd[:4] = xh[:4]
+        xd[Y0:Y0 + 4] = a
+        wp, u, M = rng.uniform(0, 160), rng.uniform(0, 1), rng.uniform(0, 90)
+        sc = rng.uniform(0, 1)
+        for mi in range(16):
+            modes = tuple(bool(mi >> b & 1) for b in range(4))
+            fh = h2.rhs(0.0, xh, (np.array([sc]), wp, u, M), modes)
+            fd = d2.rhs(0.0, xd, (np.full(4, sc), wp, u, M), modes)
+            a1 = np.concatenate([fh[:Y0], fh[h2.E0:]])
+            a2 = np.concatenate([fd[:Y0], fd[d2.E0:]])
+            den = np.abs(a1) + np.abs(a2) + 1e-300
+            den = np.maximum(den, 1e-12 * np.max(den))
+            worst_x = max(worst_x, float(np.max(np.abs(a1 - a2) / den)))
+    print("HydrostaticTransmission vs digital with equal displacement: max rel. "
+          "derivative difference %.2e" % worst_x)
+    if worst_x > 1e-12:
         ok = False
     print("SELF-CHECK", "PASSED" if ok else "FAILED")
     return ok
@@ -822,12 +975,13 @@ def convergence(names=("startup", "idle_restart", "valve_throttle")):
             runs[(rtol, samp)], st = simulate(scn, dt, rtol, samp)
             print("%s rtol %.0e %-5s: %.1f s, %d events" % (name, rtol, samp,
                                                          time.time() - t0, len(st.event_list)))
+        columns = Model({}, scenario_model(scn)).columns
         ref = runs[(1e-11, "exact")]
         rng = np.max(ref, axis=0) - np.min(ref, axis=0)
         print("%s: max |difference| / range of output, against rtol 1e-11 (exact sampling)" % name)
         print("  %-15s %12s %12s %12s" % ("output", "1e-8", "1e-10", "1e-10 dense"))
         worst = {}
-        for j, col in enumerate(COLUMNS[1:], start=1):
+        for j, col in enumerate(columns[1:], start=1):
             vals = []
             for key in ((1e-8, "exact"), (1e-10, "exact"), (1e-10, "dense")):
                 r = rng[j] if rng[j] > 0 else 1.0
@@ -847,6 +1001,8 @@ def main():
     ap.add_argument("--sampling", choices=("exact", "dense"), default="exact")
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--convergence", action="store_true")
+    ap.add_argument("--outdir", default=HERE,
+                    help="where the CSVs and events.json go (default: next to this script)")
     a = ap.parse_args()
     if a.rtol > 1e-10:
         print("note: rtol %g is looser than the 1e-10 the reference CSVs are made with" % a.rtol)
@@ -856,7 +1012,8 @@ def main():
         convergence(a.only or ("startup", "idle_restart", "valve_throttle"))
         return
     t0 = time.time()
-    run(a.only, a.rtol, a.sampling)
+    os.makedirs(a.outdir, exist_ok=True)
+    run(a.only, a.rtol, a.sampling, outdir=a.outdir)
     print("total %.1f s" % (time.time() - t0))
 
 

@@ -10,10 +10,23 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+pub const DIGITAL: &str = "DigitalHydrostaticTransmission";
+
+/// The digital FMU: DHT_FMU, or the packaged one.
 pub fn fmu_path() -> PathBuf {
     std::env::var_os("DHT_FMU")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("fmu/DigitalHydrostaticTransmission.fmu"))
+}
+
+/// The FMU of a model of the crate; all are packaged beside the digital one.
+pub fn fmu_path_of(model: &str) -> PathBuf {
+    let digital = fmu_path();
+    if model == DIGITAL {
+        digital
+    } else {
+        digital.with_file_name(format!("{model}.fmu"))
+    }
 }
 
 /// A CSV (or gzipped CSV) with a header line: column name -> values.

@@ -1,7 +1,7 @@
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common};
 use fmi::traits::FmiImport;
-use fmi_import_check::{fmu_path, read_csv, root};
+use fmi_import_check::{fmu_path_of, read_csv, root, DIGITAL};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -31,8 +31,8 @@ struct Fmu {
 }
 
 impl Fmu {
-    fn load() -> Self {
-        let path = fmu_path();
+    fn load(model: &str) -> Self {
+        let path = fmu_path_of(model);
         assert!(
             path.exists(),
             "{} missing: run `cargo xtask fmu`",
@@ -143,25 +143,39 @@ fn span(v: &[f64]) -> f64 {
     hi - lo
 }
 
+const MODELS: [&str; 2] = [DIGITAL, "HydrostaticTransmission"];
+
+fn model_of(sc: &Value) -> &str {
+    sc.get("model").and_then(Value::as_str).unwrap_or(DIGITAL)
+}
+
 #[test]
 fn the_fmi_crate_reads_the_model_description() {
-    let fmu = Fmu::load();
-    let md = fmu.import.model_description();
-    assert_eq!(md.fmi_version, "2.0");
-    assert_eq!(md.model_name, "DigitalHydrostaticTransmission");
-    assert!(md.co_simulation.is_some());
-    // The Real outputs above, and the solver's four Integer counters.
-    assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len() + 4);
+    for model in MODELS {
+        let fmu = Fmu::load(model);
+        let md = fmu.import.model_description();
+        assert_eq!(md.fmi_version, "2.0");
+        assert_eq!(md.model_name, model);
+        assert!(md.co_simulation.is_some());
+        // The Real outputs above, and the solver's four Integer counters.
+        assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len() + 4);
+    }
 }
 
 #[test]
 fn both_importers_and_the_reference_agree() {
-    let fmu = Fmu::load();
+    let fmus: BTreeMap<&str, Fmu> = MODELS.iter().map(|&m| (m, Fmu::load(m))).collect();
     let traces = std::env::var_os("DHT_TRACES").map(PathBuf::from);
     let mut compared_with_fmpy = 0;
+    let mut per_model: BTreeMap<&str, usize> = BTreeMap::new();
     for sc in scenarios() {
         let name = sc["name"].as_str().unwrap();
-        let res = fmu.simulate(&sc, 1e-3);
+        let model = MODELS
+            .into_iter()
+            .find(|&m| m == model_of(&sc))
+            .unwrap_or_else(|| panic!("{name}: unknown model"));
+        *per_model.entry(model).or_default() += 1;
+        let res = fmus[model].simulate(&sc, 1e-3);
         let reference = read_csv(&root().join(format!("tests/reference/{name}.csv")))
             .unwrap_or_else(|| panic!("reference trace for {name}"));
         for o in OUTPUTS {
@@ -205,4 +219,6 @@ fn both_importers_and_the_reference_agree() {
     if traces.is_some() {
         assert_eq!(compared_with_fmpy, scenarios().len());
     }
+    // Both FMUs were checked against their reference traces.
+    assert_eq!(per_model.len(), MODELS.len(), "{per_model:?}");
 }
