@@ -4,7 +4,7 @@
 
 use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
-use dht::variables::{vr, GUID};
+use dht::variables::{vr, MODELS};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -28,10 +28,19 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// Both models in one test: the counter is global, so tests in parallel
+/// threads would count each other's allocations.
 #[test]
 fn a_simulation_allocates_nothing_per_step() {
+    for model in 0..MODELS.len() {
+        run(model);
+    }
+}
+
+fn run(model: usize) {
     let callbacks = fmi2CallbackFunctions::NONE;
-    let guid = std::ffi::CString::new(GUID).unwrap();
+    let guid = std::ffi::CString::new(MODELS[model].guid).unwrap();
+    let digital = model == 0;
     unsafe {
         let c = fmi2Instantiate(
             c"a".as_ptr(),
@@ -52,11 +61,19 @@ fn a_simulation_allocates_nothing_per_step() {
         for k in 0..3000 {
             let t = k as f64 * 1e-3;
             if k == 1000 {
-                fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2False);
+                if digital {
+                    fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2False);
+                } else {
+                    fmi2SetReal(c, &vr::DISPLACEMENT_COMMAND, 1, &0.47);
+                }
                 fmi2SetReal(c, &vr::LOAD_TORQUE, 1, &30.0);
             }
             if k == 2000 {
-                fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2True);
+                if digital {
+                    fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2True);
+                } else {
+                    fmi2SetReal(c, &vr::DISPLACEMENT_COMMAND, 1, &1.0);
+                }
                 fmi2SetReal(c, &vr::VALVE_OPENING, 1, &0.3);
             }
             assert_eq!(fmi2DoStep(c, t, 1e-3, 1), fmi2OK);
@@ -67,6 +84,11 @@ fn a_simulation_allocates_nothing_per_step() {
         }
         let after = ALLOCATIONS.load(Ordering::Relaxed);
         fmi2FreeInstance(c);
-        assert_eq!(after - before, 0, "allocations during 3000 doSteps");
+        assert_eq!(
+            after - before,
+            0,
+            "allocations during 3000 doSteps of {}",
+            MODELS[model].identifier
+        );
     }
 }
