@@ -944,7 +944,10 @@ impl VariableTable {
                 r,
                 "    /// The start values of model `MODELS[model]`, where they differ from the table's."
             );
-            let _ = writeln!(r, "    #[allow(unused_mut, clippy::match_single_binding, clippy::single_match)]");
+            let _ = writeln!(
+                r,
+                "    #[allow(unused_mut, clippy::match_single_binding, clippy::single_match)]"
+            );
             let _ = writeln!(r, "    pub fn for_model(model: usize) -> Self {{");
             let _ = writeln!(r, "        let mut s = Self::default();");
             let _ = writeln!(r, "        match model {{");
