@@ -439,6 +439,29 @@ pub unsafe extern "C" fn fmi2DoStep(
     communicationStepSize: fmi2Real,
     _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
 ) -> fmi2Status {
+    // Most doSteps of a run end inside the integrator's last step: answer
+    // those without the panic barrier's frame (nothing on this path can
+    // panic), and leave everything else to the guarded path.
+    // SAFETY: as in `guarded`: c came from fmi2Instantiate, not yet freed.
+    if let Some(inst) = unsafe { (c as *mut Instance).as_mut() } {
+        if inst.state == State::StepComplete
+            && inst
+                .sim
+                .step_within(currentCommunicationPoint, communicationStepSize)
+        {
+            inst.last_successful_time = inst.sim.time;
+            return fmi2OK;
+        }
+    }
+    do_step_guarded(c, currentCommunicationPoint, communicationStepSize)
+}
+
+#[inline(never)]
+fn do_step_guarded(
+    c: fmi2Component,
+    currentCommunicationPoint: fmi2Real,
+    communicationStepSize: fmi2Real,
+) -> fmi2Status {
     guarded(c, "fmi2DoStep", STEP_COMPLETE, |inst| {
         match inst
             .sim

@@ -3,7 +3,7 @@
 //! it maps parameters, inputs, discrete modes and the continuous state to
 //! derivatives, their Jacobian, event indicators and outputs.
 
-use crate::solver::{HybridSystem, Jacobian, Vector, Watch};
+use crate::solver::{HybridSystem, Jacobian, StateJacobian, Vector, Watch};
 use crate::variables::{Inputs, Locals, Outputs, Parameters};
 use nalgebra::SMatrix;
 
@@ -42,9 +42,10 @@ pub const EVENT_NAMES: [&str; NE] = [
 /// Scales that make the states and indicators of order one; the
 /// integrator's absolute tolerances are the relative one times these.
 pub const STATE_SCALE: [f64; NX] = [1e6, 1e6, 10.0, 1e-4];
-const PRESSURE_SCALE: f64 = 1e6;
-const SPEED_SCALE: f64 = 10.0;
-const TORQUE_SCALE: f64 = 10.0;
+// Reciprocals: the indicators are evaluated at every step.
+const PER_PRESSURE: f64 = 1e-6;
+const PER_SPEED: f64 = 0.1;
+const PER_TORQUE: f64 = 0.1;
 
 /// The discrete state, switched only at located events.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -149,7 +150,7 @@ impl Laminar {
 
 /// `orifice`, with the derivative only when `D` (the right-hand side needs
 /// none; the Jacobian does).
-#[inline]
+#[inline(always)]
 fn orifice_with<const D: bool>(x: f64, l: &Laminar) -> (f64, f64) {
     let a = x.abs();
     if a >= l.dp_t {
@@ -188,6 +189,8 @@ pub struct Coefficients {
     pub inv_c_s: f64,
     pub inv_inertia: f64,
     pub inv_t_z: f64,
+    /// The relief valve is the inertial one with a lag (eq. 5, T_z > 0).
+    pub inertial: bool,
     /// The pump's element commands s_i, displacements q_i and lag time constant.
     pub commands: [f64; 4],
     pub displacements: [f64; 4],
@@ -211,6 +214,7 @@ impl Coefficients {
             inv_c_p: 1.0 / c_p,
             inv_c_s: 1.0 / c_s,
             inv_inertia: 1.0 / p.motor_inertia,
+            inertial: p.relief_inertial && p.relief_time_constant > 0.0,
             inv_t_z: if p.relief_time_constant > 0.0 {
                 1.0 / p.relief_time_constant
             } else {
@@ -274,7 +278,7 @@ impl Model {
     }
 
     fn inertial_relief(&self) -> bool {
-        self.params.relief_inertial && self.params.relief_time_constant > 0.0
+        self.k.inertial
     }
 
     /// Element positions y_i and their rates at time t.
@@ -340,7 +344,7 @@ impl Model {
     }
 
     /// The flows, with their derivatives only when `D`.
-    #[inline]
+    #[inline(always)]
     fn flows_with<const D: bool>(&self, t: f64, x: &Vector<NX>) -> Flows {
         let p = &self.params;
         let settled =
@@ -485,6 +489,32 @@ impl Model {
     }
 }
 
+impl Model {
+    /// The state part of the Jacobian from the flows and their partials.
+    fn state_jacobian(&self, f: &Flows) -> StateJacobian<NX> {
+        let p = &self.params;
+        let k = &self.k;
+        let mut j = SMatrix::<f64, NX, NX>::zeros();
+        j[(PP, PP)] = (-p.pump_leakage - f.dq_r - f.dq_z_dp + f.dq_mp) * k.inv_c_p;
+        j[(PP, PS)] = f.dq_r * k.inv_c_p;
+        j[(PP, QZ)] = -f.dq_z_dqz * k.inv_c_p;
+        j[(PS, PP)] = f.dq_r * k.inv_c_s;
+        j[(PS, PS)] = (-f.dq_r - p.motor_leakage + f.dq_ms) * k.inv_c_s;
+        j[(PS, WS)] = -p.motor_displacement * k.inv_c_s;
+        if !self.modes.stuck {
+            j[(WS, PS)] = p.motor_displacement * k.inv_inertia;
+            j[(WS, WS)] = -p.motor_viscous_friction * k.inv_inertia;
+        }
+        if self.inertial_relief() {
+            j[(QZ, PP)] = f.dq_z_target * k.inv_t_z;
+            j[(QZ, QZ)] = -k.inv_t_z;
+        }
+        let mut fx_t = Vector::<NX>::zeros();
+        fx_t[PP] = f.dq_p_dt * k.inv_c_p;
+        StateJacobian { fx_x: j, fx_t }
+    }
+}
+
 impl HybridSystem<NX, NQ, NE> for Model {
     type Mode = Modes;
 
@@ -513,26 +543,15 @@ impl HybridSystem<NX, NQ, NE> for Model {
         self.state_rates(&self.flows_with::<false>(t, x), x)
     }
 
+    fn jacobian_x(&self, t: f64, x: &Vector<NX>) -> StateJacobian<NX> {
+        self.state_jacobian(&self.flows(t, x))
+    }
+
     fn jacobian(&self, t: f64, x: &Vector<NX>) -> Jacobian<NX, NQ> {
         let p = &self.params;
         let f = self.flows(t, x);
-        let (c_p, c_s) = self.capacitances();
         let (pp, ps, ws) = (x[PP], x[PS], x[WS]);
-        let mut j = SMatrix::<f64, NX, NX>::zeros();
-        j[(PP, PP)] = (-p.pump_leakage - f.dq_r - f.dq_z_dp + f.dq_mp) / c_p;
-        j[(PP, PS)] = f.dq_r / c_p;
-        j[(PP, QZ)] = -f.dq_z_dqz / c_p;
-        j[(PS, PP)] = f.dq_r / c_s;
-        j[(PS, PS)] = (-f.dq_r - p.motor_leakage + f.dq_ms) / c_s;
-        j[(PS, WS)] = -p.motor_displacement / c_s;
-        if !self.modes.stuck {
-            j[(WS, PS)] = p.motor_displacement / p.motor_inertia;
-            j[(WS, WS)] = -p.motor_viscous_friction / p.motor_inertia;
-        }
-        if self.inertial_relief() {
-            j[(QZ, PP)] = f.dq_z_target / p.relief_time_constant;
-            j[(QZ, QZ)] = -1.0 / p.relief_time_constant;
-        }
+        let StateJacobian { fx_x: j, fx_t } = self.state_jacobian(&f);
         let mut jq = SMatrix::<f64, NQ, NX>::zeros();
         jq[(E_PUMP, PP)] = f.q_p;
         jq[(E_LOAD, WS)] = self.inputs.load_torque;
@@ -545,8 +564,6 @@ impl HybridSystem<NX, NQ, NE> for Model {
         jq[(E_FRICTION, WS)] = 2.0 * p.motor_viscous_friction * ws;
         jq[(E_MAKEUP, PP)] = f.q_mp + pp * f.dq_mp;
         jq[(E_MAKEUP, PS)] = f.q_ms + ps * f.dq_ms;
-        let mut fx_t = Vector::<NX>::zeros();
-        fx_t[PP] = f.dq_p_dt / c_p;
         let mut fq_t = Vector::<NQ>::zeros();
         fq_t[E_PUMP] = pp * f.dq_p_dt;
         Jacobian {
@@ -560,15 +577,15 @@ impl HybridSystem<NX, NQ, NE> for Model {
     fn indicators(&self, _t: f64, x: &Vector<NX>) -> Vector<NE> {
         let p = &self.params;
         let stiction = if self.modes.stuck {
-            (p.motor_displacement * x[PS] - self.inputs.load_torque) / TORQUE_SCALE
+            (p.motor_displacement * x[PS] - self.inputs.load_torque) * PER_TORQUE
         } else {
-            x[WS] / SPEED_SCALE
+            x[WS] * PER_SPEED
         };
         Vector::<NE>::from([
             stiction,
-            (x[PP] - p.relief_pressure) / PRESSURE_SCALE,
-            x[PP] / PRESSURE_SCALE,
-            x[PS] / PRESSURE_SCALE,
+            (x[PP] - p.relief_pressure) * PER_PRESSURE,
+            x[PP] * PER_PRESSURE,
+            x[PS] * PER_PRESSURE,
         ])
     }
 

@@ -641,23 +641,42 @@ impl Simulation {
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
         let t_end = t + h;
         // One comparison chain for the common case; the reasons are worked
-        // out only for a refused call.
-        let fine = h > 0.0
-            && h.is_finite()
-            && (t - self.time).abs() <= 1e-9 * self.time.abs().max(1.0)
-            && t_end > self.time;
+        // out only for a refused call. (`if` rather than f64::max: no NaN
+        // can reach it, and this runs on every doStep.)
+        let a = self.time.abs();
+        let scale = if a > 1.0 { a } else { 1.0 };
+        let fine =
+            h > 0.0 && h <= f64::MAX && (t - self.time).abs() <= 1e-9 * scale && t_end > self.time;
         if !fine {
             return Err(self.refusal(t, h));
         }
-        // The common case: nothing set since the last step, and the
-        // integrator's last step already covers the new point.
-        if !self.inputs_touched && t_end <= self.integrator.t {
-            self.events.count = 0;
-            self.time = t_end;
-            self.sampled = false;
+        if self.step_within(t, h) {
             return Ok(());
         }
         self.integrate_to(t_end)
+    }
+
+    /// The common case of `do_step`, and nothing else: a valid step while
+    /// nothing was set since the last one and the integrator's last step
+    /// already covers the new point. Returns whether it applied. It cannot
+    /// panic (comparisons and stores only), so the FMI layer may try it
+    /// before setting up its panic barrier.
+    #[inline(always)]
+    pub fn step_within(&mut self, t: f64, h: f64) -> bool {
+        let t_end = t + h;
+        let a = self.time.abs();
+        let scale = if a > 1.0 { a } else { 1.0 };
+        let applies = !self.inputs_touched
+            && h > 0.0
+            && t_end <= self.integrator.t
+            && (t - self.time).abs() <= 1e-9 * scale
+            && t_end > self.time;
+        if applies {
+            self.events.count = 0;
+            self.time = t_end;
+            self.sampled = false;
+        }
+        applies
     }
 
     #[cold]

@@ -1,6 +1,7 @@
 //! A generic integrator for stiff hybrid systems: an embedded Rosenbrock
-//! method of order 4(3) (Hairer and Wanner's RODAS4 coefficients) with step
-//! size control, continuous output and located state events.
+//! method of order 5(4) (Steinebach's Rodas5P) with step size control, a
+//! fourth-order continuous output whose defect is controlled too, and
+//! located state events.
 //!
 //! The solver knows nothing of the physics. A system has `N` implicit states
 //! `x`, `Q` quadratures `q` (components whose derivative depends on `t` and
@@ -9,10 +10,10 @@
 //! whose sign the current discrete mode says must not change. Everything
 //! lives in fixed-size nalgebra arrays: a step allocates nothing.
 
-mod rodas4;
+mod rodas5p;
 
 use nalgebra::{SMatrix, SVector};
-pub use rodas4::Dense;
+pub use rodas5p::Dense;
 
 pub type Vector<const N: usize> = SVector<f64, N>;
 
@@ -25,6 +26,12 @@ pub struct Jacobian<const N: usize, const Q: usize> {
     pub fq_x: SMatrix<f64, Q, N>,
     pub fx_t: Vector<N>,
     pub fq_t: Vector<Q>,
+}
+
+/// The derivatives of the state derivatives by the state and by time.
+pub struct StateJacobian<const N: usize> {
+    pub fx_x: SMatrix<f64, N, N>,
+    pub fx_t: Vector<N>,
 }
 
 /// How an event indicator is watched in the current mode.
@@ -61,6 +68,14 @@ pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
     }
     /// The exact Jacobian of `rhs` in the current mode.
     fn jacobian(&self, t: f64, x: &Vector<N>) -> Jacobian<N, Q>;
+    /// Its state part alone (the Rosenbrock stages need no more).
+    fn jacobian_x(&self, t: f64, x: &Vector<N>) -> StateJacobian<N> {
+        let j = self.jacobian(t, x);
+        StateJacobian {
+            fx_x: j.fx_x,
+            fx_t: j.fx_t,
+        }
+    }
     /// Event indicators, scaled to be of order one.
     fn indicators(&self, t: f64, x: &Vector<N>) -> Vector<M>;
     fn watch(&self) -> [Watch; M];
@@ -143,6 +158,8 @@ pub struct Integrator<const N: usize, const Q: usize, Mo> {
     pub h_min: f64,
     /// Most steps one `advance_to` may take.
     pub max_steps: u64,
+    /// The fifth root of the last accepted step's error (the predictive
+    /// controller needs only that; one pow per step is enough).
     err_old: f64,
     h_old: f64,
     first: bool,
@@ -157,8 +174,9 @@ pub struct Integrator<const N: usize, const Q: usize, Mo> {
     /// The step's end as the method computed it, before any switching there.
     x_b: Vector<N>,
     dense: Dense<N>,
-    /// The quadratures' integrand over the last step, c0 + c1 s + c2 s^2 + c3 s^3.
-    quad: [Vector<Q>; 4],
+    /// The quadratures' integrand over the last step at s = 0, the inner
+    /// Lobatto nodes and 1; `sample` fits the quartic through them.
+    quad: [Vector<Q>; 5],
     /// The mode in force inside the last step.
     mode_a: Mo,
     /// The derivatives at (t, x), kept from the error check for the next step.
@@ -205,11 +223,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             x_a: x,
             q_a: q,
             x_b: x,
-            dense: Dense {
-                ax: zero_n,
-                bx: zero_n,
-            },
-            quad: [zero_q; 4],
+            dense: Dense::zero(),
+            quad: [zero_q; 5],
             mode_a: mode,
             fx: zero_n,
             fq: zero_q,
@@ -271,9 +286,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             return Err("step budget".into());
         }
         let d = &self.dense;
-        let finite = [&self.x, &self.x_a, &self.x_b, &d.ax, &d.bx, &self.fx]
-            .iter()
-            .all(|v| v.iter().all(|c| c.is_finite()))
+        let finite = d.finite()
+            && [&self.x, &self.x_a, &self.x_b, &self.fx]
+                .iter()
+                .all(|v| v.iter().all(|c| c.is_finite()))
             && [
                 &self.q,
                 &self.q_a,
@@ -282,6 +298,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 &self.quad[1],
                 &self.quad[2],
                 &self.quad[3],
+                &self.quad[4],
             ]
             .iter()
             .all(|v| v.iter().all(|c| c.is_finite()));
@@ -297,23 +314,11 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         self.rejected_last = false;
     }
 
-    /// The weighted RMS norm of a state error over a step from x0 to x1.
-    /// The weighted RMS norms of two state errors over a step from x0 to
-    /// x1 (the weights computed once for both).
-    fn error_norms(
-        &self,
-        x0: &Vector<N>,
-        x1: &Vector<N>,
-        e1: &Vector<N>,
-        e2: &Vector<N>,
-    ) -> (f64, f64) {
-        let (mut s1, mut s2) = (0.0, 0.0);
-        for i in 0..N {
-            let w = 1.0 / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()));
-            s1 += (e1[i] * w).powi(2);
-            s2 += (e2[i] * w).powi(2);
-        }
-        ((s1 / N as f64).sqrt(), (s2 / N as f64).sqrt())
+    /// The weights of the error norm over a step from x0 to x1.
+    fn error_weights(&self, x0: &Vector<N>, x1: &Vector<N>) -> Vector<N> {
+        Vector::<N>::from_fn(|i, _| {
+            1.0 / (self.atol_x[i] + self.rtol * x0[i].abs().max(x1[i].abs()))
+        })
     }
 
     fn initial_step<S, const M: usize>(&self, sys: &S, span: f64) -> f64
@@ -412,33 +417,42 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 self.stats.rhs_evals += 1;
                 sys.rhs(t0, &x0)
             };
-            let jac = sys.jacobian(t0, &x0);
+            let jac = sys.jacobian_x(t0, &x0);
             self.stats.jacobian_evals += 1;
 
             // Error-controlled attempts.
-            let (r, f1x, f1q) = loop {
-                let r = rodas4::step(sys, t0, &x0, h, &f0x, &jac);
-                self.stats.rhs_evals += 6;
-                // The continuous output answers for the communication
-                // points, so its error is controlled as well: the step's
-                // interpolant must agree at mid-step with the cubic Hermite
-                // one through both ends and their slopes.
+            let (r, f1x, f1q, g) = loop {
+                let r = rodas5p::step(sys, t0, &x0, h, &f0x, &jac);
                 let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
-                let mid = r.dense.x_at(&x0, &r.x, 0.5);
-                let herm = (x0 + r.x) * 0.5 + (f0x - f1x) * (h / 8.0);
-                let (err_step, err_dense) = self.error_norms(&x0, &r.x, &r.err_x, &(mid - herm));
-                let err = err_step.max(err_dense);
+                // The continuous output answers for the communication
+                // points, so its error is controlled as well, by its defect
+                // (slope against the right-hand side there) at the inner
+                // Lobatto nodes; the same evaluations give the quadrature.
+                let w = self.error_weights(&x0, &r.x);
+                let norm = |e: &Vector<N>| (e.component_mul(&w).norm_squared() / N as f64).sqrt();
+                let mut g = [f0q, f1q, f1q, f1q, f1q];
+                let mut err_dense = 0.0f64;
+                for (j, &s) in LOBATTO.iter().enumerate() {
+                    let xs = r.dense.x_at(&x0, &r.x, s);
+                    let (fx, fq) = sys.rhs(t0 + s * h, &xs);
+                    g[j + 1] = fq;
+                    let defect = r.dense.slope_at(&x0, &r.x, s) - fx * h;
+                    err_dense = err_dense.max(norm(&defect));
+                }
+                self.stats.rhs_evals += 11;
+                let err_step = norm(&r.err_x);
+                let err = err_step.max(err_dense * (1.0 / 3.0));
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
+                let root = err.powf(0.2);
                 let fac = if err.is_finite() {
-                    (err.sqrt().sqrt() / 0.9).clamp(1.0 / 6.0, 5.0)
+                    (root / 0.9).clamp(1.0 / 6.0, 5.0)
                 } else {
                     6.0
                 };
                 if ok {
                     let mut fac = fac;
                     if !self.first {
-                        let pred =
-                            (self.h_old / h) * (err * err / self.err_old).sqrt().sqrt() / 0.9;
+                        let pred = (self.h_old / h) * (root * root / self.err_old) / 0.9;
                         fac = fac.max(pred.clamp(1.0 / 6.0, 5.0));
                     }
                     let mut h_new = h / fac;
@@ -448,10 +462,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                     self.first = false;
                     self.rejected_last = false;
                     self.h_old = h;
-                    self.err_old = err.max(1e-2);
+                    self.err_old = root.max(1e-2f64.powf(0.2));
                     self.h = h_new;
                     self.stats.steps += 1;
-                    break (r, f1x, f1q);
+                    break (r, f1x, f1q, g);
                 }
                 self.stats.rejected += 1;
                 self.rejected_last = true;
@@ -489,13 +503,17 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 if theta * h > 1e-13 * t0.abs().max(1.0) {
                     // Retake the step to end on the event: full accuracy there.
                     let h_ev = theta * h;
-                    let re = rodas4::step(sys, t0, &x0, h_ev, &f0x, &jac);
+                    let re = rodas5p::step(sys, t0, &x0, h_ev, &f0x, &jac);
                     let (_, fe_q) = sys.rhs(t0 + h_ev, &re.x);
-                    self.stats.rhs_evals += 6;
+                    let mut ge = [f0q, fe_q, fe_q, fe_q, fe_q];
+                    for (j, &s) in LOBATTO.iter().enumerate() {
+                        ge[j + 1] = sys.rhs(t0 + s * h_ev, &re.dense.x_at(&x0, &re.x, s)).1;
+                    }
+                    self.stats.rhs_evals += 11;
                     if !re.finite() {
                         return Err(SolverError::NotFinite { t: t0 });
                     }
-                    self.keep_step(sys, t0, &x0, &f0q, h_ev, &re, &fe_q);
+                    self.keep_step(sys, t0, &x0, h_ev, &re, &ge);
                     switches_here = 0;
                 } else {
                     switches_here += 1;
@@ -517,41 +535,36 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 continue;
             }
             switches_here = 0;
-            self.keep_step(sys, t0, &x0, &f0q, h, &r, &f1q);
+            self.keep_step(sys, t0, &x0, h, &r, &g);
             (self.fx, self.fq, self.f_valid) = (f1x, f1q, true);
         }
         Ok(())
     }
 
     /// Accept the step of size `h` from (t0, x0): the state, its continuous
-    /// output, and the quadratures integrated over it.
-    #[allow(clippy::too_many_arguments)]
+    /// output, and the quadratures integrated over it from their integrand
+    /// `g` at the step's start, inner Lobatto nodes and end.
     fn keep_step<S, const M: usize>(
         &mut self,
         sys: &S,
         t0: f64,
         x0: &Vector<N>,
-        g0: &Vector<Q>,
         h: f64,
-        r: &rodas4::StepResult<N>,
-        g3: &Vector<Q>,
+        r: &rodas5p::StepResult<N>,
+        g: &[Vector<Q>; 5],
     ) where
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        let (_, g1) = sys.rhs(t0 + h / 3.0, &r.dense.x_at(x0, &r.x, 1.0 / 3.0));
-        let (_, g2) = sys.rhs(t0 + 2.0 * h / 3.0, &r.dense.x_at(x0, &r.x, 2.0 / 3.0));
-        self.stats.rhs_evals += 2;
-        // The cubic through the integrand at s = 0, 1/3, 2/3, 1 (Newton's
-        // forward differences with u = 3 s, expanded in powers of s); over
-        // the whole step this is the 3/8 rule. Simpson's rule, one
-        // evaluation fewer, left the start-up's energy balance open by
-        // 2.5e-5 of E_pump instead of below 1e-6.
-        let d1 = g1 - g0;
-        let d2 = g2 - g1 * 2.0 + g0;
-        let d3 = g3 - g2 * 3.0 + g1 * 3.0 - g0;
-        self.quad = [*g0, d1 * 3.0 - d2 * 1.5 + d3, (d2 - d3) * 4.5, d3 * 4.5];
+        // Over the whole step the integral is five-point Gauss-Lobatto
+        // quadrature, exact for degree 7; inside it, `sample` integrates the
+        // quartic through the same values, as accurate as the states'
+        // continuous output. Together they keep the energy balance closed
+        // inside steps as well as at their ends.
+        self.quad = *g;
         self.q_a = self.q;
-        self.q += quad_integral(&self.quad, 1.0) * h;
+        self.q +=
+            ((g[0] + g[4]) * (1.0 / 20.0) + (g[1] + g[3]) * (49.0 / 180.0) + g[2] * (16.0 / 45.0))
+                * h;
         self.t_a = t0;
         self.x_a = *x0;
         self.x_b = r.x;
@@ -562,9 +575,46 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     }
 }
 
-/// The integral from 0 to s of c0 + c1 u + c2 u^2 + c3 u^3.
-fn quad_integral<const Q: usize>(c: &[Vector<Q>; 4], s: f64) -> Vector<Q> {
-    (c[0] + (c[1] * 0.5 + (c[2] * (1.0 / 3.0) + c[3] * (0.25 * s)) * s) * s) * s
+/// The inner nodes of five-point Gauss-Lobatto quadrature on [0, 1]:
+/// 1/2 - sqrt(21)/14, 1/2, 1/2 + sqrt(21)/14.
+const LOBATTO: [f64; 3] = [0.17267316464601146, 0.5, 0.8273268353539885];
+
+/// Rows: the coefficients of s, s^2, s^3, s^4 of the quartic through
+/// values at s = 0, LOBATTO, 1 (columns); the constant term is the first
+/// value. (The inverse of that Vandermonde matrix.)
+const LOBATTO_QUARTIC: [[f64; 5]; 4] = [
+    [
+        -10.0,
+        13.513004977448475,
+        -16.0 / 3.0,
+        2.8203283558848575,
+        -1.0,
+    ],
+    [
+        30.0,
+        -56.87234826567881,
+        128.0 / 3.0,
+        -24.79431840098795,
+        9.0,
+    ],
+    [
+        -35.0,
+        76.02600995489709,
+        -224.0 / 3.0,
+        54.64065671176984,
+        -21.0,
+    ],
+    [14.0, -98.0 / 3.0, 112.0 / 3.0, -98.0 / 3.0, 14.0],
+];
+
+/// The integral from 0 to s of the quartic through the values `g` at
+/// s = 0, LOBATTO, 1.
+fn quad_integral<const Q: usize>(g: &[Vector<Q>; 5], s: f64) -> Vector<Q> {
+    let mut c = [g[0]; 5];
+    for (c, row) in c[1..].iter_mut().zip(&LOBATTO_QUARTIC) {
+        *c = g[0] * row[0] + g[1] * row[1] + g[2] * row[2] + g[3] * row[3] + g[4] * row[4];
+    }
+    (c[0] + (c[1] * 0.5 + (c[2] * (1.0 / 3.0) + (c[3] * 0.25 + c[4] * (0.2 * s)) * s) * s) * s) * s
 }
 
 /// The first root of `g` on (0, 1], where g(0) < 0 < g(1), to within 1e-13

@@ -165,3 +165,38 @@ fn locate_finds_the_root_from_the_right() {
     let r = locate(|s| (s - 0.7f64).powi(3));
     assert!(r >= 0.7 && r - 0.7 < 1e-4);
 }
+
+/// The quadrature inside a step integrates the quartic through the five
+/// Lobatto values exactly; over the whole step the weights are exact for
+/// degree 7.
+#[test]
+fn lobatto_quadrature_is_exact_for_its_degrees() {
+    let poly = |c: &[f64], s: f64| c.iter().rev().fold(0.0, |acc, &a| acc * s + a);
+    let integral = |c: &[f64], s: f64| {
+        c.iter()
+            .enumerate()
+            .map(|(k, &a)| a * s.powi(k as i32 + 1) / (k as f64 + 1.0))
+            .sum::<f64>()
+    };
+    let nodes = [0.0, LOBATTO[0], LOBATTO[1], LOBATTO[2], 1.0];
+    let quartic = [0.3, -1.2, 2.5, 0.7, -1.9];
+    let g = nodes.map(|s| Vector1::new(poly(&quartic, s)));
+    for s in [0.1, 0.37, 0.5, 0.93, 1.0] {
+        let q = quad_integral(&g, s)[0];
+        assert!((q - integral(&quartic, s)).abs() < 1e-13, "at {s}: {q}");
+    }
+    let septic = [0.3, -1.2, 2.5, 0.7, -1.9, 0.4, 1.1, -0.8];
+    let w = [
+        1.0 / 20.0,
+        49.0 / 180.0,
+        16.0 / 45.0,
+        49.0 / 180.0,
+        1.0 / 20.0,
+    ];
+    let q: f64 = nodes
+        .iter()
+        .zip(w)
+        .map(|(&s, w)| w * poly(&septic, s))
+        .sum();
+    assert!((q - integral(&septic, 1.0)).abs() < 1e-14, "{q}");
+}

@@ -1,0 +1,298 @@
+//! One step of Rodas5P (G. Steinebach, "Construction of Rosenbrock-Wanner
+//! method Rodas5P and numerical benchmarks within the Julia Differential
+//! Equations package", BIT 63, 2023): eight stages, one LU decomposition of
+//! the N x N iteration matrix, order 5 with an embedded order-4 error
+//! estimate, and a fourth-order continuous output. Stiffly accurate and
+//! L-stable like Hairer and Wanner's RODAS4, which it replaced here, so the
+//! fast orifice modes are damped, not rung; one order higher, so the
+//! paper's start-up at tolerance 1e-6 takes 116 steps instead of 226.
+
+// The coefficients are quoted to the digits the method's authors publish.
+#![allow(clippy::excessive_precision)]
+
+use super::{HybridSystem, StateJacobian, Vector};
+use nalgebra::SMatrix;
+
+const GAMMA: f64 = 0.21193756319429014;
+const C2: f64 = 0.6358126895828704;
+const C3: f64 = 0.4095798393397535;
+const C4: f64 = 0.9769306725060716;
+const C5: f64 = 0.4288403609558664;
+const D1: f64 = 0.21193756319429014;
+const D2: f64 = -0.42387512638858027;
+const D3: f64 = -0.3384627126235924;
+const D4: f64 = 1.8046452872882734;
+const D5: f64 = 2.325825639765069;
+const A21: f64 = 3.0;
+const A31: f64 = 2.849394379747939;
+const A32: f64 = 0.45842242204463923;
+const A41: f64 = -6.954028509809101;
+const A42: f64 = 2.489845061869568;
+const A43: f64 = -10.358996098473584;
+const A51: f64 = 2.8029986275628964;
+const A52: f64 = 0.5072464736228206;
+const A53: f64 = -0.3988312541770524;
+const A54: f64 = -0.04721187230404641;
+const A61: f64 = -7.502846399306121;
+const A62: f64 = 2.561846144803919;
+const A63: f64 = -11.627539656261098;
+const A64: f64 = -0.18268767659942256;
+const A65: f64 = 0.030198172008377946;
+const C21: f64 = -14.155112264123755;
+const C31: f64 = -17.97296035885952;
+const C32: f64 = -2.859693295451294;
+const C41: f64 = 147.12150275711716;
+const C42: f64 = -1.41221402718213;
+const C43: f64 = 71.68940251302358;
+const C51: f64 = 165.43517024871676;
+const C52: f64 = -0.4592823456491126;
+const C53: f64 = 42.90938336958603;
+const C54: f64 = -5.961986721573306;
+const C61: f64 = 24.854864614690072;
+const C62: f64 = -3.0009227002832186;
+const C63: f64 = 47.4931110020768;
+const C64: f64 = 5.5814197821558125;
+const C65: f64 = -0.6610691825249471;
+const C71: f64 = 30.91273214028599;
+const C72: f64 = -3.1208243349937974;
+const C73: f64 = 77.79954646070892;
+const C74: f64 = 34.28646028294783;
+const C75: f64 = -19.097331116725623;
+const C76: f64 = -28.087943162872662;
+const C81: f64 = 37.80277123390563;
+const C82: f64 = -3.2571969029072276;
+const C83: f64 = 112.26918849496327;
+const C84: f64 = 66.9347231244047;
+const C85: f64 = -40.06618937091002;
+const C86: f64 = -54.66780262877968;
+const C87: f64 = -9.48861652309627;
+// Continuous output.
+const H2: [f64; 8] = [
+    25.948786856663858,
+    -2.5579724845846235,
+    10.433815404888879,
+    -2.3679251022685204,
+    0.524948541321073,
+    1.1241088310450404,
+    0.4272876194431874,
+    -0.17202221070155493,
+];
+const H3: [f64; 8] = [
+    -9.91568850695171,
+    -0.9689944594115154,
+    3.0438037242978453,
+    -24.495224566215796,
+    20.176138334709044,
+    15.98066361424651,
+    -6.789040303419874,
+    -6.710236069923372,
+];
+const H4: [f64; 8] = [
+    11.419903575922262,
+    2.8879645146136994,
+    72.92137995996029,
+    80.12511834622643,
+    -52.072871366152654,
+    -59.78993625266729,
+    -0.15582684282751913,
+    4.883087185713722,
+];
+
+/// Coefficients of the continuous output of one step:
+/// x(t0 + s h) = (1 - s) x0 + s (x1 + (1 - s) (a + s (b + s c))).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Dense<const N: usize> {
+    pub a: Vector<N>,
+    pub b: Vector<N>,
+    pub c: Vector<N>,
+}
+
+impl<const N: usize> Dense<N> {
+    pub fn zero() -> Self {
+        Dense {
+            a: Vector::<N>::zeros(),
+            b: Vector::<N>::zeros(),
+            c: Vector::<N>::zeros(),
+        }
+    }
+
+    pub fn x_at(&self, x0: &Vector<N>, x1: &Vector<N>, s: f64) -> Vector<N> {
+        x0 * (1.0 - s) + (x1 + (self.a + (self.b + self.c * s) * s) * (1.0 - s)) * s
+    }
+
+    /// d/ds of `x_at` (the slope over the step, h times dx/dt).
+    pub fn slope_at(&self, x0: &Vector<N>, x1: &Vector<N>, s: f64) -> Vector<N> {
+        let u = self.a + (self.b + self.c * s) * s;
+        let du = self.b + self.c * (2.0 * s);
+        let g = u * (1.0 - s);
+        let dg = du * (1.0 - s) - u;
+        x1 - x0 + g + dg * s
+    }
+
+    pub fn finite(&self) -> bool {
+        [&self.a, &self.b, &self.c]
+            .iter()
+            .all(|v| v.iter().all(|c| c.is_finite()))
+    }
+}
+
+pub struct StepResult<const N: usize> {
+    pub x: Vector<N>,
+    pub err_x: Vector<N>,
+    pub dense: Dense<N>,
+}
+
+impl<const N: usize> StepResult<N> {
+    pub fn finite(&self) -> bool {
+        self.x.iter().all(|v| v.is_finite())
+    }
+}
+
+fn combine<const N: usize>(w: &[f64; 8], k: &[Vector<N>; 8]) -> Vector<N> {
+    let mut s = k[0] * w[0];
+    for i in 1..8 {
+        s += k[i] * w[i];
+    }
+    s
+}
+
+/// One attempt of size `h` from (t, x), given f and the Jacobian at the
+/// start. Only the implicit states take part: the quadratures are
+/// integrated afterwards over the step's continuous output.
+#[allow(clippy::too_many_arguments)]
+pub fn step<S, const N: usize, const Q: usize, const M: usize>(
+    sys: &S,
+    t: f64,
+    x: &Vector<N>,
+    h: f64,
+    f0x: &Vector<N>,
+    jac: &StateJacobian<N>,
+) -> StepResult<N>
+where
+    S: HybridSystem<N, Q, M>,
+{
+    let gh = GAMMA * h;
+    let w: SMatrix<f64, N, N> = SMatrix::<f64, N, N>::identity() / gh - jac.fx_x;
+    let nan = || StepResult {
+        x: Vector::<N>::repeat(f64::NAN),
+        err_x: Vector::<N>::repeat(f64::NAN),
+        dense: Dense::zero(),
+    };
+    let Some(lu) = Lu::new(w) else {
+        return nan();
+    };
+    let ih = 1.0 / h;
+    // The explicit time dependence (a moving valve) is usually absent:
+    // then its terms are skipped.
+    let timed = jac.fx_t.iter().any(|&v| v != 0.0);
+    let ft = jac.fx_t * h;
+    let with_t = |f: Vector<N>, d: f64| if timed { f + ft * d } else { f };
+
+    let k1 = lu.solve(with_t(*f0x, D1));
+    let f = sys.rhs_x(t + C2 * h, &(x + k1 * A21));
+    let k2 = lu.solve(with_t(f, D2) + k1 * (C21 * ih));
+    let f = sys.rhs_x(t + C3 * h, &(x + k1 * A31 + k2 * A32));
+    let k3 = lu.solve(with_t(f, D3) + (k1 * C31 + k2 * C32) * ih);
+    let f = sys.rhs_x(t + C4 * h, &(x + k1 * A41 + k2 * A42 + k3 * A43));
+    let k4 = lu.solve(with_t(f, D4) + (k1 * C41 + k2 * C42 + k3 * C43) * ih);
+    let f = sys.rhs_x(t + C5 * h, &(x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54));
+    let k5 = lu.solve(with_t(f, D5) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih);
+    let dx6 = k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65;
+    let f = sys.rhs_x(t + h, &(x + dx6));
+    let k6 = lu.solve(f + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih);
+    let dx7 = dx6 + k6;
+    let f = sys.rhs_x(t + h, &(x + dx7));
+    let k7 = lu.solve(f + (k1 * C71 + k2 * C72 + k3 * C73 + k4 * C74 + k5 * C75 + k6 * C76) * ih);
+    let dx8 = dx7 + k7;
+    let f = sys.rhs_x(t + h, &(x + dx8));
+    let k8 = lu.solve(
+        f + (k1 * C81 + k2 * C82 + k3 * C83 + k4 * C84 + k5 * C85 + k6 * C86 + k7 * C87) * ih,
+    );
+    let k = [k1, k2, k3, k4, k5, k6, k7, k8];
+    StepResult {
+        x: x + dx8 + k8,
+        err_x: k8,
+        dense: Dense {
+            a: combine(&H2, &k),
+            b: combine(&H3, &k),
+            c: combine(&H4, &k),
+        },
+    }
+}
+
+/// LU decomposition with partial pivoting of a small fixed-size matrix,
+/// on the stack, in plain arrays (so the fixed loop bounds let the compiler
+/// drop the index checks).
+struct Lu<const N: usize> {
+    /// Row i of L (below the diagonal) and U (on and above it).
+    lu: [[f64; N]; N],
+    perm: [usize; N],
+    /// Reciprocals of the pivots: six solves a step multiply instead of divide.
+    inv_diag: [f64; N],
+}
+
+impl<const N: usize> Lu<N> {
+    fn new(m: SMatrix<f64, N, N>) -> Option<Self> {
+        let mut a = [[0.0; N]; N];
+        for (i, row) in a.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = m[(i, j)];
+            }
+        }
+        let mut perm = [0usize; N];
+        for (i, p) in perm.iter_mut().enumerate() {
+            *p = i;
+        }
+        let mut inv_diag = [0.0; N];
+        for k in 0..N {
+            let mut piv = k;
+            for i in k + 1..N {
+                if a[i][k].abs() > a[piv][k].abs() {
+                    piv = i;
+                }
+            }
+            let d = a[piv][k];
+            if d == 0.0 || !d.is_finite() {
+                return None;
+            }
+            a.swap(piv, k);
+            perm.swap(piv, k);
+            let inv = 1.0 / d;
+            inv_diag[k] = inv;
+            let pivot_row = a[k];
+            for row in a.iter_mut().skip(k + 1) {
+                let l = row[k] * inv;
+                row[k] = l;
+                for j in k + 1..N {
+                    row[j] -= l * pivot_row[j];
+                }
+            }
+        }
+        Some(Lu {
+            lu: a,
+            perm,
+            inv_diag,
+        })
+    }
+
+    fn solve(&self, b: Vector<N>) -> Vector<N> {
+        let mut y = [0.0; N];
+        for i in 0..N {
+            let s: f64 = self.lu[i][..i]
+                .iter()
+                .zip(&y[..i])
+                .map(|(l, v)| l * v)
+                .sum();
+            y[i] = b[self.perm[i]] - s;
+        }
+        for i in (0..N).rev() {
+            let s: f64 = self.lu[i][i + 1..]
+                .iter()
+                .zip(&y[i + 1..])
+                .map(|(u, v)| u * v)
+                .sum();
+            y[i] = (y[i] - s) * self.inv_diag[i];
+        }
+        Vector::<N>::from(y)
+    }
+}
