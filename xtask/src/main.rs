@@ -6,6 +6,8 @@
 //!   test   everything CI checks, with its own set-up (Debian packages, Python venv, cargo-fuzz)
 //!   fuzz   run the fuzz targets longer by hand: cargo xtask fuzz [SECONDS each, default 600]
 //!   bench  criterion benchmarks and the cost/accuracy table (target/bench/table.md)
+//!   study  build both FMUs and run the efficiency study of the four strategies
+//!          (out/study/report.md); options go to `python -m study`
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -266,6 +268,16 @@ fn task_demo(extra: &[String]) -> Result<(), String> {
     run(&mut c)
 }
 
+/// The efficiency study: both FMUs, then `python -m study` in the venv,
+/// which runs its sweep on Dask (a local cluster unless --scheduler).
+fn task_study(extra: &[String]) -> Result<(), String> {
+    task_fmu()?;
+    let python = venv()?;
+    let mut c = Command::new(python);
+    c.current_dir(root()).args(["-m", "study"]).args(extra);
+    run(&mut c)
+}
+
 fn task_test() -> Result<(), String> {
     ensure_libclang()?;
     run(cargo().args(["fmt", "--all", "--check"]))?;
@@ -346,6 +358,7 @@ fn main() -> ExitCode {
         Some("demo") => task_demo(&args[1..]),
         Some("test") => task_test(),
         Some("bench") => task_bench(&args[1..]),
+        Some("study") => task_study(&args[1..]),
         Some("fuzz") => {
             let secs = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(600);
             fuzz(secs).map(|r| {
@@ -354,7 +367,7 @@ fn main() -> ExitCode {
                 }
             })
         }
-        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS] | bench [--quick] [--table-only]>".into()),
+        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS] | bench [--quick] [--table-only] | study [--quick] [--scheduler ADDR] [--workers N] [--out DIR]>".into()),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
