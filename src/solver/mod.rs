@@ -429,21 +429,27 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 // (slope against the right-hand side there) at the inner
                 // Lobatto nodes; the same evaluations give the quadrature.
                 let w = self.error_weights(&x0, &r.x);
-                let norm = |e: &Vector<N>| (e.component_mul(&w).norm_squared() / N as f64).sqrt();
+                // Squared norms: one root per attempt instead of four.
+                let norm2 = |e: &Vector<N>| e.component_mul(&w).norm_squared() / N as f64;
                 let mut g = [f0q, f1q, f1q, f1q, f1q];
-                let mut err_dense = 0.0f64;
+                let mut dense2 = 0.0f64;
                 for (j, &s) in LOBATTO.iter().enumerate() {
                     let xs = r.dense.x_at(&x0, &r.x, s);
                     let (fx, fq) = sys.rhs(t0 + s * h, &xs);
                     g[j + 1] = fq;
                     let defect = r.dense.slope_at(&x0, &r.x, s) - fx * h;
-                    err_dense = err_dense.max(norm(&defect));
+                    dense2 = dense2.max(norm2(&defect));
                 }
                 self.stats.rhs_evals += 11;
-                let err_step = norm(&r.err_x);
-                let err = err_step.max(err_dense * (1.0 / 3.0));
+                // A third of the largest defect stands for the continuous
+                // output's error: the error inside a step is the defect
+                // integrated from its start, and a defect that changes sign
+                // once over the step (it integrates to about the step's own
+                // error) peaks at about three times that integral.
+                let err2 = norm2(&r.err_x).max(dense2 * (1.0 / 9.0));
+                let err = err2.sqrt();
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
-                let root = err.powf(0.2);
+                let root = err2.powf(0.1);
                 let fac = if err.is_finite() {
                     (root / 0.9).clamp(1.0 / 6.0, 5.0)
                 } else {
@@ -469,7 +475,15 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 }
                 self.stats.rejected += 1;
                 self.rejected_last = true;
-                h /= fac;
+                // A rejected step usually ran into something the asymptotic
+                // h^5 law does not describe (a switching just behind it, a
+                // new transient), where the error falls more slowly: cut by
+                // the cube root instead, so one retry mostly suffices.
+                h /= if err.is_finite() {
+                    (err2.powf(1.0 / 6.0) / 0.9).clamp(1.0 / 6.0, 5.0)
+                } else {
+                    fac
+                };
                 self.h = h;
                 if h < self.h_min.max(t0.abs() * 1e-15) {
                     return Err(SolverError::StepTooSmall { t: t0, h });
