@@ -411,19 +411,21 @@ impl VariableTable {
                     list
                 }
             };
-            let mut start_for = BTreeMap::new();
-            for (k, x) in v
-                .get("start_for")
-                .and_then(Value::as_table)
-                .into_iter()
-                .flatten()
-            {
-                if !vmodels.contains(k) {
-                    return Err(format!(
-                        "{ctx}: start_for names {k}, which lacks the variable"
-                    ));
+            // `start_for` / `description_for`: tables keyed by the models
+            // that have the variable.
+            let per_model = |key: &str| -> Result<Vec<(String, Value)>, String> {
+                let mut out = Vec::new();
+                for (k, x) in v.get(key).and_then(Value::as_table).into_iter().flatten() {
+                    if !vmodels.contains(k) {
+                        return Err(format!("{ctx}: {key} names {k}, which lacks the variable"));
+                    }
+                    out.push((k.clone(), x.clone()));
                 }
-                let x = as_f64(x).ok_or(format!("{ctx}: start_for.{k} must be a number"))?;
+                Ok(out)
+            };
+            let mut start_for = BTreeMap::new();
+            for (k, x) in per_model("start_for")? {
+                let x = as_f64(&x).ok_or(format!("{ctx}: start_for.{k} must be a number"))?;
                 if start_real.is_none()
                     || min.is_some_and(|lo| x < lo)
                     || max.is_some_and(|hi| x > hi)
@@ -432,24 +434,14 @@ impl VariableTable {
                         "{ctx}: start_for.{k} out of range or not a Real/Integer start"
                     ));
                 }
-                start_for.insert(k.clone(), x);
+                start_for.insert(k, x);
             }
             let mut description_for = BTreeMap::new();
-            for (k, x) in v
-                .get("description_for")
-                .and_then(Value::as_table)
-                .into_iter()
-                .flatten()
-            {
-                if !vmodels.contains(k) {
-                    return Err(format!(
-                        "{ctx}: description_for names {k}, which lacks the variable"
-                    ));
-                }
-                let x = x
+            for (k, x) in per_model("description_for")? {
+                let d = x
                     .as_str()
                     .ok_or(format!("{ctx}: description_for.{k} must be a string"))?;
-                description_for.insert(k.clone(), x.to_owned());
+                description_for.insert(k, d.to_owned());
             }
             variables.push(Variable {
                 models: vmodels,
@@ -1084,6 +1076,57 @@ mod tests {
             .unwrap()
             .guid;
         assert_ne!(a, b);
+    }
+
+    #[test]
+    fn each_model_gets_its_variables_starts_and_guid() {
+        let t = VariableTable::parse(TABLE).unwrap();
+        let [d, h] = [
+            t.models[0].model_identifier.clone(),
+            t.models[1].model_identifier.clone(),
+        ];
+        let (td, th) = (t.for_model(&d).unwrap(), t.for_model(&h).unwrap());
+        assert_ne!(td.guid, th.guid);
+        let has = |t: &VariableTable, n: &str| t.variables.iter().any(|v| v.name == n);
+        assert!(has(&td, "pump1_on") && !has(&th, "pump1_on"));
+        assert!(has(&th, "displacement_command") && !has(&td, "displacement_command"));
+        let start = |t: &VariableTable, n: &str| {
+            t.variables
+                .iter()
+                .find(|v| v.name == n)
+                .unwrap()
+                .start_real
+                .unwrap()
+        };
+        assert_eq!(start(&td, "pump_leakage"), 5.4e-12);
+        assert_eq!(start(&th, "pump_leakage"), 2.7e-12);
+        // A shared variable keeps its value reference; a dependency the
+        // model lacks is dropped from its table.
+        let vr = |t: &VariableTable, n: &str| t.variables.iter().find(|v| v.name == n).unwrap().vr;
+        assert_eq!(vr(&td, "pump_flow"), vr(&th, "pump_flow"));
+        let deps = |t: &VariableTable| {
+            t.variables
+                .iter()
+                .find(|v| v.name == "pump_flow")
+                .unwrap()
+                .depends
+                .clone()
+        };
+        assert!(deps(&th).iter().all(|d| has(&th, d)));
+        assert!(td.model_description_xml().contains("pump1_on"));
+        assert!(!th.model_description_xml().contains("pump1_on"));
+    }
+
+    #[test]
+    fn a_variable_of_an_unknown_model_is_refused() {
+        let bad = TABLE.replacen(
+            "models = [\"HydrostaticTransmission\"]",
+            "models = [\"NoSuchModel\"]",
+            1,
+        );
+        assert!(VariableTable::parse(&bad)
+            .unwrap_err()
+            .contains("NoSuchModel"));
     }
 
     #[test]
