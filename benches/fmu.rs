@@ -7,8 +7,8 @@ use support::*;
 
 fn benches(c: &mut Criterion) {
     let fmu = load();
-    let startup = scenario("startup");
-    let duty = scenario("duty_cycle");
+    let startup = scenario(&fmu, "startup");
+    let duty = scenario(&fmu, "duty_cycle");
     let mut g = c.benchmark_group("fmu");
     g.sample_size(20);
     g.bench_function("startup 2 s, 1 ms, tol 1e-6", |b| {

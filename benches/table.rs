@@ -74,7 +74,7 @@ fn main() {
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     let mut startup_1ms: Vec<(f64, f64)> = Vec::new();
     for name in ["startup", "duty_cycle"] {
-        let sc = scenario(name);
+        let sc = scenario(&fmu, name);
         let reference = reference(name);
         for dt in [1e-4, 1e-3, 1e-2] {
             for tol in [1e-4, 1e-6, 1e-8] {
@@ -110,7 +110,7 @@ fn main() {
     eprintln!();
 
     // Linear growth: the start-up run on to 200 s against 2 s.
-    let mut long = scenario("startup");
+    let mut long = scenario(&fmu, "startup");
     let t2 = best_time(budget, || {
         fmu.run(&long, 1e-3, 1e-6, false, false);
     });
@@ -128,7 +128,7 @@ fn main() {
     );
 
     // doStep plus reading every output, as a master reading all of them each step.
-    let sc = scenario("startup");
+    let sc = scenario(&fmu, "startup");
     let t_read = best_time(budget, || {
         fmu.run(&sc, 1e-3, 1e-6, true, false);
     });

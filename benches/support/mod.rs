@@ -132,17 +132,19 @@ pub const OUTPUTS: [&str; 17] = [
     "E_makeup",
 ];
 
-/// A scenario of tests/scenarios.json as timed input changes.
+/// A scenario of tests/scenarios.json as timed input changes, with the
+/// value references already looked up (a master sets by reference; looking
+/// names up is not the FMU's cost and stays out of the timed runs).
 pub struct Scenario {
     pub name: String,
     pub t_stop: f64,
-    pub parameters: Vec<(String, Value)>,
-    pub inputs: Vec<(String, Value)>,
-    /// (time, name, value) in time order.
-    pub changes: Vec<(f64, String, Value)>,
+    /// Parameters, then the inputs' start values.
+    pub initial: Vec<(u32, Value)>,
+    /// (time, value reference, value) in time order.
+    pub changes: Vec<(f64, u32, Value)>,
 }
 
-pub fn scenario(name: &str) -> Scenario {
+pub fn scenario(fmu: &Fmu, name: &str) -> Scenario {
     let text = std::fs::read_to_string(root().join("tests/scenarios.json")).unwrap();
     let all: Value = serde_json::from_str(&text).unwrap();
     let sc = all["scenarios"]
@@ -155,24 +157,25 @@ pub fn scenario(name: &str) -> Scenario {
         sc["ramps"].as_array().unwrap().is_empty(),
         "benchmarks take scenarios without ramps"
     );
-    let pairs = |v: &Value| {
+    let pairs = |v: &Value| -> Vec<(u32, Value)> {
         v.as_object()
             .unwrap()
             .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
+            .map(|(k, v)| (fmu.vrs[k.as_str()], v.clone()))
             .collect()
     };
     let mut changes = Vec::new();
     for c in sc["changes"].as_array().unwrap() {
         for (k, v) in c["inputs"].as_object().unwrap() {
-            changes.push((c["t"].as_f64().unwrap(), k.clone(), v.clone()));
+            changes.push((c["t"].as_f64().unwrap(), fmu.vrs[k.as_str()], v.clone()));
         }
     }
+    let mut initial = pairs(&sc["parameters"]);
+    initial.extend(pairs(&sc["inputs"]));
     Scenario {
         name: name.to_owned(),
         t_stop: sc["t_stop"].as_f64().unwrap(),
-        parameters: pairs(&sc["parameters"]),
-        inputs: pairs(&sc["inputs"]),
+        initial,
         changes,
     }
 }
@@ -232,8 +235,7 @@ impl Drop for Instance<'_> {
 }
 
 impl Fmu {
-    fn set(&self, c: Comp, name: &str, v: &Value) {
-        let vr = self.vrs[name];
+    fn set(&self, c: Comp, vr: u32, v: &Value) {
         unsafe {
             match v {
                 Value::Bool(b) => assert!((self.set_boolean)(c, &vr, 1, &(*b as c_int)) <= 1),
@@ -257,8 +259,8 @@ impl Fmu {
             assert!(!c.is_null());
             assert_eq!((self.setup)(c, 1, tol, 0.0, 0, 0.0), 0);
             assert_eq!((self.enter_init)(c), 0);
-            for (k, v) in sc.parameters.iter().chain(&sc.inputs) {
-                self.set(c, k, v);
+            for (vr, v) in &sc.initial {
+                self.set(c, *vr, v);
             }
             assert_eq!((self.exit_init)(c), 0);
             Instance {
@@ -287,8 +289,8 @@ impl Fmu {
         for k in 0..=n {
             let t = k as f64 * dt;
             while next < sc.changes.len() && sc.changes[next].0 <= t + 1e-9 {
-                let (_, name, v) = &sc.changes[next];
-                self.set(inst.c, name, v);
+                let (_, vr, v) = &sc.changes[next];
+                self.set(inst.c, *vr, v);
                 next += 1;
             }
             if record {
