@@ -41,7 +41,7 @@ fn scipy_seconds(python: &str, scenario: &str, rtol: f64, sampling: &str) -> Opt
             "--sampling",
             sampling,
         ])
-        .args(["--repeat", if sampling == "exact" { "1" } else { "3" }])
+        .args(["--repeat", if sampling == "exact" { "1" } else { "7" }])
         .output()
         .ok()?;
     String::from_utf8_lossy(&out.stdout).trim().parse().ok()
