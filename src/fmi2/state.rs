@@ -233,8 +233,21 @@ mod tests {
         let mut s = good.clone();
         s.last_successful_time = 7.0;
         refused(&s, "last successful time");
-        let mut s = good;
+        let mut s = good.clone();
         s.sim.model.valves.y_ref[2] = 1.5;
         refused(&s, "valve position");
+        // The other model's fields too, though this one never reads them
+        // (the fuzzer found a NaN there accepted).
+        let mut s = good.clone();
+        s.sim.model.params.max_displacement = f64::NAN;
+        refused(&s, "max_displacement");
+        let mut s = good.clone();
+        s.sim.model.inputs.displacement_command = 3.0;
+        refused(&s, "displacement_command");
+        // And a payload that says it is another model's.
+        let mut s = good;
+        s.sim.model_index = 1;
+        let e = deserialize(&serialize(&s).unwrap(), 0).unwrap_err();
+        assert!(e.contains("another model"), "{e}");
     }
 }

@@ -513,9 +513,11 @@ impl Simulation {
         if pump_of(self.model_index) != Some(self.model.pump) {
             return Err("the state belongs to another model".into());
         }
+        // Every field, the other model's too: this model never sets them,
+        // but a state from outside may carry anything there.
         for v in VARIABLES
             .iter()
-            .filter(|v| v.causality != Causality::Output && v.in_model(self.model_index))
+            .filter(|v| v.causality != Causality::Output)
         {
             // Inputs are checked as set and as in force.
             let sources: &[(&Inputs, &str)] = &[

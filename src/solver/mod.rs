@@ -479,10 +479,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 // h^5 law does not describe (a switching just behind it, a
                 // new transient), where the error falls more slowly: cut by
                 // the cube root instead, so one retry mostly suffices.
-                h /= if err.is_finite() {
+                // (A step rejected for a non-finite result may show a small
+                // or zero error: its weights vanish. It is cut like one with
+                // an infinite error, so a rejection always shrinks h.)
+                h /= if err > 1.0 && err.is_finite() {
                     (err2.powf(1.0 / 6.0) / 0.9).clamp(1.0 / 6.0, 5.0)
                 } else {
-                    fac
+                    6.0
                 };
                 self.h = h;
                 if h < self.h_min.max(t0.abs() * 1e-15) {

@@ -200,3 +200,59 @@ fn lobatto_quadrature_is_exact_for_its_degrees() {
         .sum();
     assert!((q - integral(&septic, 1.0)).abs() < 1e-14, "{q}");
 }
+
+/// x' = 1 until t = 0.5, where the right-hand side turns infinite (as a
+/// wild parameter set can make it). An attempt across it gives non-finite
+/// values whose weighted error can read as zero; it must still shrink the
+/// step, and the integrator must give up with an error instead of growing
+/// the step for ever (the fuzzer found that hang).
+struct Blows;
+
+impl HybridSystem<1, 0, 0> for Blows {
+    type Mode = ();
+    fn mode(&self) {}
+    fn rhs(&self, t: f64, _x: &Vector<1>) -> (Vector<1>, Vector<0>) {
+        let f = if t > 0.5 { f64::INFINITY } else { 1.0 };
+        (Vector1::new(f), Vector::<0>::zeros())
+    }
+    fn jacobian(&self, _t: f64, _x: &Vector<1>) -> Jacobian<1, 0> {
+        Jacobian {
+            fx_x: SMatrix::<f64, 1, 1>::zeros(),
+            fq_x: SMatrix::<f64, 0, 1>::zeros(),
+            fx_t: Vector1::zeros(),
+            fq_t: Vector::<0>::zeros(),
+        }
+    }
+    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
+        Vector::<0>::zeros()
+    }
+    fn watch(&self) -> [Watch; 0] {
+        []
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+}
+
+#[test]
+fn a_non_finite_attempt_shrinks_the_step_and_ends_in_an_error() {
+    let (done, finished) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut integ = Integrator::new(
+            1e-6,
+            Vector1::new(1e-6),
+            0.0,
+            Vector1::zeros(),
+            Vector::<0>::zeros(),
+            (),
+        );
+        let r = integ.advance_to(&mut Blows, 1.0, |_, _| {});
+        let _ = done.send((r.is_err(), integ.t));
+    });
+    let (failed, reached) = finished
+        .recv_timeout(std::time::Duration::from_secs(20))
+        .expect("advance_to returns instead of looping");
+    assert!(failed, "the step across the blow-up is refused");
+    assert!(
+        (0.4..=0.5).contains(&reached),
+        "it holds the last good point, {reached}"
+    );
+}

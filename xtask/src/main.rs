@@ -210,6 +210,9 @@ fn fuzz(seconds: u64) -> Result<Vec<(String, String)>, String> {
                 target,
                 "--",
                 &format!("-max_total_time={seconds}"),
+                // One input may take at most 10 s (libFuzzer's default is
+                // 20 min): a call sequence that hangs the FMU is a failure.
+                "-timeout=10",
                 "-print_final_stats=1",
             ])
             .stderr(std::process::Stdio::piped());
