@@ -281,13 +281,20 @@ impl Model {
         self.k.inertial
     }
 
+    /// Whether every element sits at its command at time t (y_i = s_i):
+    /// ideal switching; no element still moving; or 40 time constants on,
+    /// where the remaining lag (e^-40 of a stroke) is below rounding.
+    /// (Most often the first test decides; it runs on every evaluation.)
+    #[inline(always)]
+    fn lag_over(&self, t: f64) -> bool {
+        self.k.valves_settled || self.k.lag <= 0.0 || t - self.valves.t_ref > 40.0 * self.k.lag
+    }
+
     /// Element positions y_i and their rates at time t.
     pub fn valve_positions(&self, t: f64) -> ([f64; 4], [f64; 4]) {
         let s = self.k.commands;
         let tv = self.k.lag;
-        // Ideal switching; no valve still moving; or 40 time constants on,
-        // where the remaining lag (e^-40 of a stroke) is below rounding.
-        if tv <= 0.0 || self.valves.y_ref == s || t - self.valves.t_ref > 40.0 * tv {
+        if self.lag_over(t) {
             return (s, [0.0; 4]);
         }
         let decay = (-(t - self.valves.t_ref) / tv).exp();
@@ -312,9 +319,8 @@ impl Model {
 
     /// The paper's initial state (MODEL.md item 8) at time t0, with y_i = s_i.
     pub fn initialize(&mut self, t0: f64) -> Vector<NX> {
-        self.refresh();
         self.valves = Valves {
-            y_ref: self.k.commands,
+            y_ref: self.pump.commands(&self.inputs),
             t_ref: t0,
         };
         self.refresh();
@@ -347,9 +353,7 @@ impl Model {
     #[inline(always)]
     fn flows_with<const D: bool>(&self, t: f64, x: &Vector<NX>) -> Flows {
         let p = &self.params;
-        let settled =
-            self.k.valves_settled || self.k.lag <= 0.0 || t - self.valves.t_ref > 40.0 * self.k.lag;
-        let (disp, disp_rate) = if settled {
+        let (disp, disp_rate) = if self.lag_over(t) {
             (self.k.disp_commanded, 0.0)
         } else {
             let (y, dy) = self.valve_positions(t);

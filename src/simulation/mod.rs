@@ -384,9 +384,6 @@ impl Simulation {
             })
     }
 
-    /// Checks a Real against the table's declared bounds. Parameters out of
-    /// range are refused (no physical meaning); inputs are clamped with a
-    /// warning, as a master's extrapolated signal may overshoot a bound.
     /// The variable behind `vr`, if it is one of type `ty`.
     fn typed(&self, vr: u32, ty: VarType) -> Result<&'static Variable, String> {
         let v = self.lookup(vr)?;
@@ -411,6 +408,37 @@ impl Simulation {
         Ok(())
     }
 
+    /// Stores a checked value in the parameter or input slot of `v` (the
+    /// calculated variables are refused); a parameter resets the state at
+    /// the start time, an input waits for the next step or output read.
+    fn store<T>(
+        &mut self,
+        v: &Variable,
+        value: T,
+        parameter: impl FnOnce(&mut Parameters) -> Option<&mut T>,
+        input: impl FnOnce(&mut Inputs) -> Option<&mut T>,
+    ) -> Result<(), String> {
+        let slot = match v.causality {
+            Causality::Output | Causality::Local => {
+                return Err(format!(
+                    "{} is calculated by the FMU and cannot be set",
+                    v.name
+                ))
+            }
+            Causality::Parameter => parameter(&mut self.model.params),
+            Causality::Input => input(&mut self.pending),
+        };
+        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
+        self.inputs_touched |= v.causality == Causality::Input;
+        if v.causality == Causality::Parameter {
+            self.prepare_initial_state();
+        }
+        Ok(())
+    }
+
+    /// Checks a Real against the table's declared bounds. Parameters out of
+    /// range are refused (no physical meaning); inputs are clamped with a
+    /// warning, as a master's extrapolated signal may overshoot a bound.
     pub fn set_real(&mut self, vr: u32, value: f64) -> Result<Taken, String> {
         let v = self.typed(vr, VarType::Real)?;
         if !value.is_finite() {
@@ -425,12 +453,6 @@ impl Simulation {
         let below = value < v.min || (v.positive && value <= v.min);
         let above = value > v.max;
         match v.causality {
-            Causality::Output | Causality::Local => {
-                return Err(format!(
-                    "{} is calculated by the FMU and cannot be set",
-                    v.name
-                ))
-            }
             Causality::Parameter if below || above => {
                 let bound = if v.positive {
                     format!("> {}", v.min)
@@ -458,15 +480,7 @@ impl Simulation {
             }
             _ => {}
         }
-        let slot = match v.causality {
-            Causality::Parameter => self.model.params.real_mut(vr),
-            _ => self.pending.real_mut(vr),
-        };
-        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
-        self.inputs_touched |= v.causality == Causality::Input;
-        if v.causality == Causality::Parameter {
-            self.prepare_initial_state();
-        }
+        self.store(v, value, |p| p.real_mut(vr), |i| i.real_mut(vr))?;
         Ok(taken)
     }
 
@@ -490,18 +504,7 @@ impl Simulation {
                 v.name, v.min, v.max
             ));
         }
-        let slot = match v.causality {
-            Causality::Output | Causality::Local => {
-                return Err(format!(
-                    "{} is calculated by the FMU and cannot be set",
-                    v.name
-                ))
-            }
-            Causality::Parameter => self.model.params.integer_mut(vr),
-            Causality::Input => self.pending.integer_mut(vr),
-        };
-        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
-        self.inputs_touched |= v.causality == Causality::Input;
+        self.store(v, value, |p| p.integer_mut(vr), |i| i.integer_mut(vr))?;
         Ok(Taken::Exactly)
     }
 
@@ -618,21 +621,7 @@ impl Simulation {
     pub fn set_boolean(&mut self, vr: u32, value: bool) -> Result<Taken, String> {
         let v = self.typed(vr, VarType::Boolean)?;
         self.not_fixed(v)?;
-        let slot = match v.causality {
-            Causality::Output | Causality::Local => {
-                return Err(format!(
-                    "{} is calculated by the FMU and cannot be set",
-                    v.name
-                ))
-            }
-            Causality::Parameter => self.model.params.boolean_mut(vr),
-            Causality::Input => self.pending.boolean_mut(vr),
-        };
-        *slot.ok_or_else(|| format!("{} is not settable", v.name))? = value;
-        self.inputs_touched |= v.causality == Causality::Input;
-        if v.causality == Causality::Parameter {
-            self.prepare_initial_state();
-        }
+        self.store(v, value, |p| p.boolean_mut(vr), |i| i.boolean_mut(vr))?;
         Ok(Taken::Exactly)
     }
 
@@ -643,12 +632,8 @@ impl Simulation {
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
         let t_end = t + h;
         // One comparison chain for the common case; the reasons are worked
-        // out only for a refused call. (`if` rather than f64::max: no NaN
-        // can reach it, and this runs on every doStep.)
-        let a = self.time.abs();
-        let scale = if a > 1.0 { a } else { 1.0 };
-        let fine =
-            h > 0.0 && h <= f64::MAX && (t - self.time).abs() <= 1e-9 * scale && t_end > self.time;
+        // out only for a refused call.
+        let fine = h > 0.0 && h <= f64::MAX && self.is_now(t) && t_end > self.time;
         if !fine {
             return Err(self.refusal(t, h));
         }
@@ -666,12 +651,10 @@ impl Simulation {
     #[inline(always)]
     pub fn step_within(&mut self, t: f64, h: f64) -> bool {
         let t_end = t + h;
-        let a = self.time.abs();
-        let scale = if a > 1.0 { a } else { 1.0 };
         let applies = !self.inputs_touched
             && h > 0.0
             && t_end <= self.integrator.t
-            && (t - self.time).abs() <= 1e-9 * scale
+            && self.is_now(t)
             && t_end > self.time;
         if applies {
             self.events.count = 0;
@@ -681,12 +664,22 @@ impl Simulation {
         applies
     }
 
+    /// Whether `t` is the FMU's time, to rounding (a master may sum its
+    /// steps differently). False for a non-finite `t`. (`if` rather than
+    /// f64::max: the time is finite, and this runs on every doStep.)
+    #[inline(always)]
+    fn is_now(&self, t: f64) -> bool {
+        let a = self.time.abs();
+        let scale = if a > 1.0 { a } else { 1.0 };
+        (t - self.time).abs() <= 1e-9 * scale
+    }
+
     #[cold]
     #[inline(never)]
     fn refusal(&self, t: f64, h: f64) -> StepFailure {
         let reason = if !(h.is_finite() && h > 0.0) {
             format!("communication step {h} must be positive and finite")
-        } else if !t.is_finite() || (t - self.time).abs() > 1e-9 * self.time.abs().max(1.0) {
+        } else if !self.is_now(t) {
             format!(
                 "communication point {t} does not match the FMU's time {}",
                 self.time

@@ -431,16 +431,12 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let w = self.error_weights(&x0, &r.x);
                 // Squared norms: one root per attempt instead of four.
                 let norm2 = |e: &Vector<N>| e.component_mul(&w).norm_squared() / N as f64;
-                let mut g = [f0q, f1q, f1q, f1q, f1q];
+                let (g, fx_nodes) = self.at_nodes(sys, t0, &x0, h, &r, &f0q, &f1q);
                 let mut dense2 = 0.0f64;
-                for (j, &s) in LOBATTO.iter().enumerate() {
-                    let xs = r.dense.x_at(&x0, &r.x, s);
-                    let (fx, fq) = sys.rhs(t0 + s * h, &xs);
-                    g[j + 1] = fq;
+                for (&s, fx) in LOBATTO.iter().zip(&fx_nodes) {
                     let defect = r.dense.slope_at(&x0, &r.x, s) - fx * h;
                     dense2 = dense2.max(norm2(&defect));
                 }
-                self.stats.rhs_evals += 11;
                 // A third of the largest defect stands for the continuous
                 // output's error: the error inside a step is the defect
                 // integrated from its start, and a defect that changes sign
@@ -450,13 +446,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let err = err2.sqrt();
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let root = err2.powf(0.1);
-                let fac = if err.is_finite() {
-                    (root / 0.9).clamp(1.0 / 6.0, 5.0)
-                } else {
-                    6.0
-                };
                 if ok {
-                    let mut fac = fac;
+                    let mut fac = (root / 0.9).clamp(1.0 / 6.0, 5.0);
                     if !self.first {
                         let pred = (self.h_old / h) * (root * root / self.err_old) / 0.9;
                         fac = fac.max(pred.clamp(1.0 / 6.0, 5.0));
@@ -468,7 +459,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                     self.first = false;
                     self.rejected_last = false;
                     self.h_old = h;
-                    self.err_old = root.max(1e-2f64.powf(0.2));
+                    self.err_old = root.max(ERR_OLD_FLOOR);
                     self.h = h_new;
                     self.stats.steps += 1;
                     break (r, f1x, f1q, g);
@@ -522,11 +513,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                     let h_ev = theta * h;
                     let re = rodas5p::step(sys, t0, &x0, h_ev, &f0x, &jac);
                     let (_, fe_q) = sys.rhs(t0 + h_ev, &re.x);
-                    let mut ge = [f0q, fe_q, fe_q, fe_q, fe_q];
-                    for (j, &s) in LOBATTO.iter().enumerate() {
-                        ge[j + 1] = sys.rhs(t0 + s * h_ev, &re.dense.x_at(&x0, &re.x, s)).1;
-                    }
-                    self.stats.rhs_evals += 11;
+                    let (ge, _) = self.at_nodes(sys, t0, &x0, h_ev, &re, &f0q, &fe_q);
                     if !re.finite() {
                         return Err(SolverError::NotFinite { t: t0 });
                     }
@@ -556,6 +543,34 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             (self.fx, self.fq, self.f_valid) = (f1x, f1q, true);
         }
         Ok(())
+    }
+
+    /// A step attempt's right-hand sides beyond its stages: the quadratures'
+    /// integrand at s = 0, the inner Lobatto nodes and 1 (from `g0`, `g1`
+    /// at the ends), and the state derivatives at the nodes. Counts the
+    /// attempt's evaluations: the stages', the end's and the nodes'.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn at_nodes<S, const M: usize>(
+        &mut self,
+        sys: &S,
+        t0: f64,
+        x0: &Vector<N>,
+        h: f64,
+        r: &rodas5p::StepResult<N>,
+        g0: &Vector<Q>,
+        g1: &Vector<Q>,
+    ) -> ([Vector<Q>; 5], [Vector<N>; 3])
+    where
+        S: HybridSystem<N, Q, M, Mode = Mo>,
+    {
+        let mut g = [*g0, *g1, *g1, *g1, *g1];
+        let mut fx = [Vector::<N>::zeros(); 3];
+        for (j, &s) in LOBATTO.iter().enumerate() {
+            (fx[j], g[j + 1]) = sys.rhs(t0 + s * h, &r.dense.x_at(x0, &r.x, s));
+        }
+        self.stats.rhs_evals += 11;
+        (g, fx)
     }
 
     /// Accept the step of size `h` from (t0, x0): the state, its continuous
@@ -591,6 +606,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         self.x = r.x;
     }
 }
+
+/// The smallest error root the predictive controller remembers: the fifth
+/// root of 1e-2.
+const ERR_OLD_FLOOR: f64 = 0.39810717055349726;
 
 /// The inner nodes of five-point Gauss-Lobatto quadrature on [0, 1]:
 /// 1/2 - sqrt(21)/14, 1/2, 1/2 + sqrt(21)/14.
