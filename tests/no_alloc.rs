@@ -58,22 +58,27 @@ fn run(model: usize) {
         let outs: Vec<u32> = (vr::PUMP_PRESSURE..=vr::E_MAKEUP).collect();
         let mut vals = vec![0.0; outs.len()];
         let before = ALLOCATIONS.load(Ordering::Relaxed);
+        // About half the flow, or all of it, in either model's own input.
+        let full_flow = |on: bool| {
+            if digital {
+                fmi2SetBoolean(c, &vr::PUMP4_ON, 1, if on { &fmi2True } else { &fmi2False });
+            } else {
+                fmi2SetReal(
+                    c,
+                    &vr::DISPLACEMENT_COMMAND,
+                    1,
+                    if on { &1.0 } else { &0.47 },
+                );
+            }
+        };
         for k in 0..3000 {
             let t = k as f64 * 1e-3;
             if k == 1000 {
-                if digital {
-                    fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2False);
-                } else {
-                    fmi2SetReal(c, &vr::DISPLACEMENT_COMMAND, 1, &0.47);
-                }
+                full_flow(false);
                 fmi2SetReal(c, &vr::LOAD_TORQUE, 1, &30.0);
             }
             if k == 2000 {
-                if digital {
-                    fmi2SetBoolean(c, &vr::PUMP4_ON, 1, &fmi2True);
-                } else {
-                    fmi2SetReal(c, &vr::DISPLACEMENT_COMMAND, 1, &1.0);
-                }
+                full_flow(true);
                 fmi2SetReal(c, &vr::VALVE_OPENING, 1, &0.3);
             }
             assert_eq!(fmi2DoStep(c, t, 1e-3, 1), fmi2OK);

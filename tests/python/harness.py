@@ -7,6 +7,7 @@ inputs of t are set.
 """
 
 import ctypes
+import functools
 import json
 import os
 import pathlib
@@ -65,14 +66,23 @@ def fmu_for(sc):
     return MODELS[sc.get("model", DIGITAL)].fmu
 
 
-_md_cache = {}
+def model_description(fmu):
+    """The FMU's modelDescription, read once per FMU path."""
+    return _read_once(str(fmu))
+
+
+@functools.cache
+def _read_once(path):
+    return read_model_description(path)
 
 
 def variables_of(fmu):
-    fmu = str(fmu)
-    if fmu not in _md_cache:
-        _md_cache[fmu] = {v.name: v for v in read_model_description(fmu).modelVariables}
-    return _md_cache[fmu]
+    return _variables_once(str(fmu))
+
+
+@functools.cache
+def _variables_once(path):
+    return {v.name: v for v in model_description(path).modelVariables}
 
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p
@@ -159,7 +169,7 @@ class Instance:
     def __init__(self, fmu=FMU, name="instance", logging_on=False):
         fmu = str(fmu)
         if fmu not in Instance._unzipped:
-            Instance._unzipped[fmu] = (read_model_description(fmu), extract(fmu))
+            Instance._unzipped[fmu] = (model_description(fmu), extract(fmu))
         self.md, self.unzipdir = Instance._unzipped[fmu]
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log = Log()

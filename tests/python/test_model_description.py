@@ -5,7 +5,6 @@ import math
 import zipfile
 
 import pytest
-from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 import harness
@@ -73,7 +72,7 @@ CASES = [(m, kind, name) for m, (i, p) in EXPECTED.items()
 
 
 def md_of(model):
-    return read_model_description(str(model.fmu))
+    return harness.model_description(model.fmu)
 
 
 def vars_of(model):
