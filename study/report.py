@@ -48,42 +48,48 @@ def _plt():
     return plt
 
 
-def plot_speed(results, path):
-    plt = _plt()
-    fig, axes = plt.subplots(len(results), 1, figsize=(11, 2.3 * len(results)), sharex=True, sharey=True)
-    for ax, (s, r) in zip(np.atleast_1d(axes), results.items()):
-        t = r.series["time"]
-        ax.plot(t, r.series["speed_demand"], "k--", lw=1, label="demand")
-        ax.plot(t, r.series["motor_speed"], color=COLORS[s], lw=0.8, label="motor speed")
-        ax.set_title(f"{r.metrics['label']}: {r.metrics['speed_rms']:.2f} rad/s RMS error", fontsize=9, loc="left")
-        ax.set_ylabel("rad/s")
-        ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_xlabel("time [s]")
+def _save(plt, fig, path):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_pressures(results, path):
+def _one_row_per_strategy(results, path, draw, ylabel, xlabel):
+    """A figure with one panel per strategy on shared axes; `draw(ax, s, r)`
+    fills a panel and returns its title."""
     plt = _plt()
     fig, axes = plt.subplots(len(results), 1, figsize=(11, 2.3 * len(results)), sharex=True, sharey=True)
     for ax, (s, r) in zip(np.atleast_1d(axes), results.items()):
+        ax.set_title(draw(ax, s, r), fontsize=9, loc="left")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_xlabel(xlabel)
+    _save(plt, fig, path)
+
+
+def plot_speed(results, path):
+    def draw(ax, s, r):
+        t = r.series["time"]
+        ax.plot(t, r.series["speed_demand"], "k--", lw=1, label="demand")
+        ax.plot(t, r.series["motor_speed"], color=COLORS[s], lw=0.8, label="motor speed")
+        return f"{r.metrics['label']}: {r.metrics['speed_rms']:.2f} rad/s RMS error"
+
+    _one_row_per_strategy(results, path, draw, "rad/s", "time [s]")
+
+
+def plot_pressures(results, path):
+    def draw(ax, s, r):
         t = r.series["time"]
         ax.plot(t, r.series["pump_pressure"] * BAR, color=COLORS[s], lw=1.4, label="pump line p_p")
         ax.plot(t, r.series["motor_pressure"] * BAR, color="k", lw=0.5, alpha=0.8, label="motor line p_s")
         ax.axhline(190, color="gray", ls=":", lw=1, label="relief setting")
+        ax.set_ylim(-5, YMAX_BAR)
         peak = r.metrics["peak_pump_pressure"] * BAR
         note = f" (off scale at t = {r.metrics['peak_pump_pressure_time']:.2f} s)" if peak > YMAX_BAR else ""
-        ax.set_title(f"{r.metrics['label']}: peak p_p {peak:.0f} bar{note}", fontsize=9, loc="left")
-        ax.set_ylim(-5, YMAX_BAR)
-        ax.set_ylabel("bar")
-        ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_xlabel("time [s] (sampled at the 10 ms communication points)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        return f"{r.metrics['label']}: peak p_p {peak:.0f} bar{note}"
+
+    _one_row_per_strategy(results, path, draw, "bar", "time [s] (sampled at the 10 ms communication points)")
 
 
 def plot_losses(results, path):
@@ -100,9 +106,7 @@ def plot_losses(results, path):
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].set_ylabel("cumulative energy [kJ]")
     np.atleast_1d(axes)[0].legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_sweep(sweep, path):
@@ -131,9 +135,7 @@ def plot_sweep(sweep, path):
     axes[0].legend(fontsize=8)
     fig.suptitle(f"sweep: bold = cycle speeds x{max(speeds):g}; faint = x" + ", x".join(f"{v:g}" for v in speeds[:-1]),
                  fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_dynamics(sweep, path):
@@ -164,9 +166,7 @@ def plot_dynamics(sweep, path):
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
     return True
 
 
