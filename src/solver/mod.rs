@@ -175,7 +175,7 @@ pub struct Integrator<const N: usize, const Q: usize, Mo> {
     x_b: Vector<N>,
     dense: Dense<N>,
     /// The quadratures' integrand over the last step at s = 0, the inner
-    /// Lobatto nodes and 1; `sample` fits the quartic through them.
+    /// Lobatto nodes and 1; `sample` integrates the quartic through them.
     quad: [Vector<Q>; 5],
     /// The mode in force inside the last step.
     mode_a: Mo,
@@ -445,7 +445,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let err2 = norm2(&r.err_x).max(dense2 * (1.0 / 9.0));
                 let err = err2.sqrt();
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
-                let root = err2.powf(0.1);
+                let root = tenth_root(err2);
                 if ok {
                     let mut fac = (root / 0.9).clamp(1.0 / 6.0, 5.0);
                     if !self.first {
@@ -611,6 +611,37 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
 /// root of 1e-2.
 const ERR_OLD_FLOOR: f64 = 0.39810717055349726;
 
+/// x^(1/10) to within 2e-6 relative, for the step size controller: it is
+/// on the path from one step to the next, and `powf` is slow. Exact powers
+/// of two and a quintic fitted to m^(1/10) on the mantissa's [1, 2).
+fn tenth_root(x: f64) -> f64 {
+    if !(x >= f64::MIN_POSITIVE && x.is_finite()) {
+        return x.powf(0.1);
+    }
+    const TWO_TO_TENTHS: [f64; 10] = [
+        1.0,
+        1.0717734625362931,
+        1.148_698_354_997_035,
+        1.2311444133449163,
+        1.3195079107728942,
+        std::f64::consts::SQRT_2,
+        1.515716566510398,
+        1.624504792712471,
+        1.7411011265922482,
+        1.8660659830736148,
+    ];
+    let bits = x.to_bits();
+    let e = ((bits >> 52) as i64) - 1023;
+    let u = f64::from_bits((bits & ((1u64 << 52) - 1)) | (1023u64 << 52)) - 1.5;
+    let m = 1.0413792776440156
+        + u * (0.06942632583274976
+            + u * (-0.02078900895497788
+                + u * (0.008758157913050664
+                    + u * (-0.004699728546557606 + u * 0.0025137769782691416))));
+    let (q, r) = (e.div_euclid(10), e.rem_euclid(10));
+    f64::from_bits(((q + 1023) as u64) << 52) * TWO_TO_TENTHS[r as usize] * m
+}
+
 /// The inner nodes of five-point Gauss-Lobatto quadrature on [0, 1]:
 /// 1/2 - sqrt(21)/14, 1/2, 1/2 + sqrt(21)/14.
 const LOBATTO: [f64; 3] = [0.17267316464601146, 0.5, 0.8273268353539885];
@@ -644,13 +675,18 @@ const LOBATTO_QUARTIC: [[f64; 5]; 4] = [
 ];
 
 /// The integral from 0 to s of the quartic through the values `g` at
-/// s = 0, LOBATTO, 1.
+/// s = 0, LOBATTO, 1, as the values' weights times the values: five scalar
+/// polynomials in s, then one sum over the vectors (cheaper than forming the
+/// quartic's vector coefficients for each sample, and nothing to keep).
 fn quad_integral<const Q: usize>(g: &[Vector<Q>; 5], s: f64) -> Vector<Q> {
-    let mut c = [g[0]; 5];
-    for (c, row) in c[1..].iter_mut().zip(&LOBATTO_QUARTIC) {
-        *c = g[0] * row[0] + g[1] * row[1] + g[2] * row[2] + g[3] * row[3] + g[4] * row[4];
-    }
-    (c[0] + (c[1] * 0.5 + (c[2] * (1.0 / 3.0) + (c[3] * 0.25 + c[4] * (0.2 * s)) * s) * s) * s) * s
+    let m = &LOBATTO_QUARTIC;
+    let w = |j: usize| {
+        let first = if j == 0 { 1.0 } else { 0.0 };
+        s * (first
+            + s * (m[0][j] * 0.5
+                + s * (m[1][j] * (1.0 / 3.0) + s * (m[2][j] * 0.25 + s * (m[3][j] * 0.2)))))
+    };
+    g[0] * w(0) + g[1] * w(1) + g[2] * w(2) + g[3] * w(3) + g[4] * w(4)
 }
 
 /// The first root of `g` on (0, 1], where g(0) < 0 < g(1), to within 1e-13

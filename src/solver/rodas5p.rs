@@ -1,6 +1,6 @@
 //! One step of Rodas5P (G. Steinebach, "Construction of Rosenbrock-Wanner
 //! method Rodas5P and numerical benchmarks within the Julia Differential
-//! Equations package", BIT 63, 2023): eight stages, one LU decomposition of
+//! Equations package", BIT 63, 2023): eight stages, one inversion of
 //! the N x N iteration matrix, order 5 with an embedded order-4 error
 //! estimate, and a fourth-order continuous output. Stiffly accurate and
 //! L-stable like Hairer and Wanner's RODAS4, which it replaced here, so the
@@ -178,7 +178,7 @@ where
         err_x: Vector::<N>::repeat(f64::NAN),
         dense: Dense::zero(),
     };
-    let Some(lu) = Lu::new(w) else {
+    let Some(inv) = Inverse::new(w) else {
         return nan();
     };
     let ih = 1.0 / h;
@@ -188,24 +188,24 @@ where
     let ft = jac.fx_t * h;
     let with_t = |f: Vector<N>, d: f64| if timed { f + ft * d } else { f };
 
-    let k1 = lu.solve(with_t(*f0x, D1));
+    let k1 = inv.solve(with_t(*f0x, D1));
     let f = sys.rhs_x(t + C2 * h, &(x + k1 * A21));
-    let k2 = lu.solve(with_t(f, D2) + k1 * (C21 * ih));
+    let k2 = inv.solve(with_t(f, D2) + k1 * (C21 * ih));
     let f = sys.rhs_x(t + C3 * h, &(x + k1 * A31 + k2 * A32));
-    let k3 = lu.solve(with_t(f, D3) + (k1 * C31 + k2 * C32) * ih);
+    let k3 = inv.solve(with_t(f, D3) + (k1 * C31 + k2 * C32) * ih);
     let f = sys.rhs_x(t + C4 * h, &(x + k1 * A41 + k2 * A42 + k3 * A43));
-    let k4 = lu.solve(with_t(f, D4) + (k1 * C41 + k2 * C42 + k3 * C43) * ih);
+    let k4 = inv.solve(with_t(f, D4) + (k1 * C41 + k2 * C42 + k3 * C43) * ih);
     let f = sys.rhs_x(t + C5 * h, &(x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54));
-    let k5 = lu.solve(with_t(f, D5) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih);
+    let k5 = inv.solve(with_t(f, D5) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih);
     let dx6 = k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65;
     let f = sys.rhs_x(t + h, &(x + dx6));
-    let k6 = lu.solve(f + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih);
+    let k6 = inv.solve(f + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih);
     let dx7 = dx6 + k6;
     let f = sys.rhs_x(t + h, &(x + dx7));
-    let k7 = lu.solve(f + (k1 * C71 + k2 * C72 + k3 * C73 + k4 * C74 + k5 * C75 + k6 * C76) * ih);
+    let k7 = inv.solve(f + (k1 * C71 + k2 * C72 + k3 * C73 + k4 * C74 + k5 * C75 + k6 * C76) * ih);
     let dx8 = dx7 + k7;
     let f = sys.rhs_x(t + h, &(x + dx8));
-    let k8 = lu.solve(
+    let k8 = inv.solve(
         f + (k1 * C81 + k2 * C82 + k3 * C83 + k4 * C84 + k5 * C85 + k6 * C86 + k7 * C87) * ih,
     );
     let k = [k1, k2, k3, k4, k5, k6, k7, k8];
@@ -220,30 +220,24 @@ where
     }
 }
 
-/// LU decomposition with partial pivoting of a small fixed-size matrix,
-/// on the stack, in plain arrays (so the fixed loop bounds let the compiler
-/// drop the index checks).
-struct Lu<const N: usize> {
-    /// Row i of L (below the diagonal) and U (on and above it).
-    lu: [[f64; N]; N],
-    perm: [usize; N],
-    /// Reciprocals of the pivots: six solves a step multiply instead of divide.
-    inv_diag: [f64; N],
+/// The inverse of the small iteration matrix, by Gauss-Jordan elimination
+/// with partial pivoting. Eight solves a step against one matrix of size
+/// four: a matrix-vector product has no chain of dependent operations, where
+/// forward and back substitution do, and costs fewer instructions.
+struct Inverse<const N: usize> {
+    inv: SMatrix<f64, N, N>,
 }
 
-impl<const N: usize> Lu<N> {
+impl<const N: usize> Inverse<N> {
     fn new(m: SMatrix<f64, N, N>) -> Option<Self> {
         let mut a = [[0.0; N]; N];
-        for (i, row) in a.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = m[(i, j)];
+        let mut b = [[0.0; N]; N];
+        for i in 0..N {
+            for j in 0..N {
+                a[i][j] = m[(i, j)];
             }
+            b[i][i] = 1.0;
         }
-        let mut perm = [0usize; N];
-        for (i, p) in perm.iter_mut().enumerate() {
-            *p = i;
-        }
-        let mut inv_diag = [0.0; N];
         for k in 0..N {
             let mut piv = k;
             for i in k + 1..N {
@@ -256,43 +250,49 @@ impl<const N: usize> Lu<N> {
                 return None;
             }
             a.swap(piv, k);
-            perm.swap(piv, k);
+            b.swap(piv, k);
             let inv = 1.0 / d;
-            inv_diag[k] = inv;
-            let pivot_row = a[k];
-            for row in a.iter_mut().skip(k + 1) {
-                let l = row[k] * inv;
-                row[k] = l;
-                for j in k + 1..N {
-                    row[j] -= l * pivot_row[j];
+            for j in 0..N {
+                a[k][j] *= inv;
+                b[k][j] *= inv;
+            }
+            let (pa, pb) = (a[k], b[k]);
+            for i in 0..N {
+                if i != k {
+                    let l = a[i][k];
+                    for j in 0..N {
+                        a[i][j] -= l * pa[j];
+                        b[i][j] -= l * pb[j];
+                    }
                 }
             }
         }
-        Some(Lu {
-            lu: a,
-            perm,
-            inv_diag,
+        Some(Inverse {
+            inv: SMatrix::<f64, N, N>::from_fn(|i, j| b[i][j]),
         })
     }
 
+    #[inline(always)]
     fn solve(&self, b: Vector<N>) -> Vector<N> {
-        let mut y = [0.0; N];
-        for i in 0..N {
-            let s: f64 = self.lu[i][..i]
-                .iter()
-                .zip(&y[..i])
-                .map(|(l, v)| l * v)
-                .sum();
-            y[i] = b[self.perm[i]] - s;
-        }
-        for i in (0..N).rev() {
-            let s: f64 = self.lu[i][i + 1..]
-                .iter()
-                .zip(&y[i + 1..])
-                .map(|(u, v)| u * v)
-                .sum();
-            y[i] = (y[i] - s) * self.inv_diag[i];
-        }
-        Vector::<N>::from(y)
+        self.inv * b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    /// Zero leading pivots force row exchanges; a singular matrix is refused.
+    #[test]
+    fn the_inverse_pivots_and_refuses_a_singular_matrix() {
+        let m = Matrix3::new(0.0, 2.0, 1.0, 0.0, 1.0, 4.0, 3.0, 0.5, -1.0);
+        let inv = Inverse::new(m).expect("regular").inv;
+        assert!((inv * m - Matrix3::identity()).abs().max() < 1e-15);
+        let b = Vector::<3>::new(1.0, -2.0, 0.5);
+        let x = Inverse::new(m).unwrap().solve(b);
+        assert!((m * x - b).abs().max() < 1e-15);
+        let singular = Matrix3::new(1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.0, 1.0, 1.0);
+        assert!(Inverse::new(singular).is_none());
     }
 }

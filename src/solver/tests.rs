@@ -256,3 +256,27 @@ fn a_non_finite_attempt_shrinks_the_step_and_ends_in_an_error() {
         "it holds the last good point, {reached}"
     );
 }
+
+/// The controller's tenth root against `powf`, over every binade the
+/// errors can reach and at the edges where it hands over to `powf`.
+#[test]
+fn tenth_root_is_within_its_stated_accuracy() {
+    // At powers of two the mantissa is 1: the table's entries alone.
+    for k in -25..25 {
+        let x = 2f64.powi(k);
+        let rel = (tenth_root(x) / x.powf(0.1) - 1.0).abs();
+        assert!(rel < 2e-6, "2^{k}: {rel:e}");
+    }
+    let mut x = 1e-300;
+    let mut worst = 0.0f64;
+    while x < 1e300 {
+        let rel = (tenth_root(x) / x.powf(0.1) - 1.0).abs();
+        worst = worst.max(rel);
+        x *= 1.0137;
+    }
+    assert!(worst < 2e-6, "worst relative error {worst:e}");
+    for x in [0.0, 1e-310, f64::INFINITY] {
+        assert_eq!(tenth_root(x), x.powf(0.1));
+    }
+    assert!(tenth_root(f64::NAN).is_nan());
+}
