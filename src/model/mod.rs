@@ -155,7 +155,7 @@ fn orifice_with<const D: bool>(x: f64, l: &Laminar) -> (f64, f64) {
     let a = x.abs();
     if a >= l.dp_t {
         let r = a.sqrt();
-        (x.signum() * r, if D { 0.5 / r } else { 0.0 })
+        (r.copysign(x), if D { 0.5 / r } else { 0.0 })
     } else {
         let z2 = x * x * l.inv_dp_t2;
         (
@@ -421,8 +421,10 @@ impl Model {
             0.0
         };
         Vector::<NX>::from([
-            (f.q_p - p.pump_leakage * pp - f.q_r - f.q_z + f.q_mp) * k.inv_c_p,
-            (f.q_r - p.motor_displacement * ws - p.motor_leakage * ps + f.q_ms) * k.inv_c_s,
+            // The valve flow, behind a square root, is added last: it
+            // arrives last, and the other terms are summed meanwhile.
+            ((f.q_p - p.pump_leakage * pp - f.q_z + f.q_mp) - f.q_r) * k.inv_c_p,
+            ((f.q_ms - p.motor_displacement * ws - p.motor_leakage * ps) + f.q_r) * k.inv_c_s,
             dw,
             dqz,
         ])
