@@ -319,25 +319,51 @@ impl Simulation {
     /// Values for a list of references, or the reason none is given. The
     /// outputs are evaluated once for the whole list.
     pub fn get_reals(&mut self, vrs: &[u32], out: &mut [f64]) -> Result<(), String> {
+        // A master reads its outputs at every communication point, so the
+        // loop is kept lean: the reasons for a refusal are found out of line.
         let mut outputs: Option<Outputs> = None;
         let mut locals: Option<Locals> = None;
         for (slot, &vr) in out.iter_mut().zip(vrs) {
-            let v = self.lookup(vr)?;
-            if v.var_type != VarType::Real {
-                return Err(format!(
-                    "{} (value reference {vr}) is a {:?}, not a Real",
-                    v.name, v.var_type
-                ));
+            let value = match self.variable(vr) {
+                Some(v) if v.var_type == VarType::Real => match v.causality {
+                    Causality::Parameter => self.model.params.real(vr),
+                    Causality::Input => self.pending.real(vr),
+                    Causality::Output => {
+                        let o = match outputs {
+                            Some(ref o) => o,
+                            None => outputs.insert(self.outputs()),
+                        };
+                        o.real(vr)
+                    }
+                    Causality::Local => {
+                        let l = match locals {
+                            Some(ref l) => l,
+                            None => locals.insert(self.locals()),
+                        };
+                        l.real(vr)
+                    }
+                },
+                _ => None,
+            };
+            match value {
+                Some(x) => *slot = x,
+                None => return Err(self.not_a_real(vr)),
             }
-            *slot = match v.causality {
-                Causality::Parameter => self.model.params.real(vr),
-                Causality::Input => self.pending.real(vr),
-                Causality::Output => outputs.get_or_insert_with(|| self.outputs()).real(vr),
-                Causality::Local => locals.get_or_insert_with(|| self.locals()).real(vr),
-            }
-            .ok_or_else(|| format!("{} has no Real value", v.name))?;
         }
         Ok(())
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn not_a_real(&self, vr: u32) -> String {
+        match self.lookup(vr) {
+            Err(e) => e,
+            Ok(v) if v.var_type != VarType::Real => format!(
+                "{} (value reference {vr}) is a {:?}, not a Real",
+                v.name, v.var_type
+            ),
+            Ok(v) => format!("{} has no Real value", v.name),
+        }
     }
 
     /// Sets a list of values all or nothing: if one is refused, none is
