@@ -1,5 +1,10 @@
 //! The paper's start-up, 2000 doSteps of 1 ms at tolerance 1e-6, through
 //! the C functions: for profiling (`valgrind --tool=callgrind`).
+//!
+//!     profile_startup [runs] [read]
+//!
+//! `read` also reads the 17 Real outputs (value references 9 to 25) after
+//! every doStep, as a master recording them would.
 use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
 use dht::variables::{vr, GUID};
@@ -9,9 +14,14 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
+    let read = std::env::args().nth(2).is_some_and(|a| a == "read");
+    let outputs: Vec<u32> = (vr::PUMP_PRESSURE..=vr::E_MAKEUP).collect();
+    let mut values = [0.0; 17];
     let guid = std::ffi::CString::new(GUID).unwrap();
     let callbacks = fmi2CallbackFunctions::NONE;
+    let mut best = f64::INFINITY;
     for _ in 0..runs {
+        let t0 = std::time::Instant::now();
         unsafe {
             let c = fmi2Instantiate(
                 c"p".as_ptr(),
@@ -28,8 +38,15 @@ fn main() {
             fmi2ExitInitializationMode(c);
             for k in 0..2000 {
                 fmi2DoStep(c, k as f64 * 1e-3, 1e-3, 1);
+                if read {
+                    fmi2GetReal(c, outputs.as_ptr(), outputs.len(), values.as_mut_ptr());
+                }
             }
             fmi2FreeInstance(c);
         }
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    if std::env::var_os("PROFILE_TIME").is_some() {
+        println!("{:.2}", best * 1e6);
     }
 }
