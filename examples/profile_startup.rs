@@ -20,6 +20,7 @@ fn main() {
     let guid = std::ffi::CString::new(GUID).unwrap();
     let callbacks = fmi2CallbackFunctions::NONE;
     let mut best = f64::INFINITY;
+    let mut steps = 0;
     for _ in 0..runs {
         let t0 = std::time::Instant::now();
         unsafe {
@@ -42,11 +43,12 @@ fn main() {
                     fmi2GetReal(c, outputs.as_ptr(), outputs.len(), values.as_mut_ptr());
                 }
             }
+            fmi2GetInteger(c, &vr::SOLVER_STEPS, 1, &mut steps);
             fmi2FreeInstance(c);
         }
         best = best.min(t0.elapsed().as_secs_f64());
     }
     if std::env::var_os("PROFILE_TIME").is_some() {
-        println!("{:.2}", best * 1e6);
+        println!("{:.2} us, {steps} step attempts", best * 1e6);
     }
 }

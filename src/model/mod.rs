@@ -442,7 +442,7 @@ impl Model {
     }
 
     pub fn outputs(&self, t: f64, x: &Vector<NX>, e: &Vector<NQ>) -> Outputs {
-        let f = self.flows(t, x);
+        let f = self.flows_with::<false>(t, x);
         Outputs {
             pump_pressure: x[PP],
             motor_pressure: x[PS],
