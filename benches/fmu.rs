@@ -12,13 +12,13 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("fmu");
     g.sample_size(20);
     g.bench_function("startup 2 s, 1 ms, tol 1e-6", |b| {
-        b.iter(|| fmu.run(&startup, 1e-3, 1e-6, false, false))
+        b.iter(|| fmu.run(&startup, 1e-3, 1e-6, Reads::None, false))
     });
     g.bench_function("startup 2 s, 0.1 ms, tol 1e-6", |b| {
-        b.iter(|| fmu.run(&startup, 1e-4, 1e-6, false, false))
+        b.iter(|| fmu.run(&startup, 1e-4, 1e-6, Reads::None, false))
     });
     g.bench_function("duty cycle 30 s, 1 ms, tol 1e-6", |b| {
-        b.iter(|| fmu.run(&duty, 1e-3, 1e-6, false, false))
+        b.iter(|| fmu.run(&duty, 1e-3, 1e-6, Reads::None, false))
     });
     g.finish();
     // One doStep at a settled operating point, the steady-state cost.

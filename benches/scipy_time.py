@@ -3,8 +3,11 @@ restarting) on a scenario at a given tolerance, for the benchmark table.
 
     python benches/scipy_time.py --scenario startup --rtol 1e-6 [--repeat 3]
 
-Prints the best CPU time in seconds. --sampling dense (default) reads the
-1 ms points from the dense output, its fastest mode; exact stops at each.
+Prints the best CPU time in seconds. --sampling none (default) integrates
+only, sampling nothing between input changes: the solver's own work.
+dense also computes every output at each 1 ms point from the dense output;
+exact stops the integrator at each 1 ms point, as the reference does when it
+makes the traces.
 """
 
 import argparse
@@ -23,7 +26,7 @@ def main():
     ap.add_argument("--scenario", default="startup")
     ap.add_argument("--rtol", type=float, default=1e-6)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--sampling", choices=("dense", "exact"), default="dense")
+    ap.add_argument("--sampling", choices=("none", "dense", "exact"), default="none")
     a = ap.parse_args()
     doc = json.loads((ROOT / "tests" / "scenarios.json").read_text())
     scn = next(s for s in doc["scenarios"] if s["name"] == a.scenario)

@@ -72,7 +72,8 @@ fn main() {
         "| scenario | comm. step [s] | tolerance | CPU per simulated s [ms] | per doStep [µs] | median / worst doStep [µs] | internal steps | RHS evals | Jacobians | events | worst deviation from reference (of range) |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut startup_1ms: Vec<(f64, f64)> = Vec::new();
+    // (tolerance, doSteps alone, doSteps reading every output) at 1 ms.
+    let mut startup_1ms: Vec<(f64, f64, f64)> = Vec::new();
     for name in ["startup", "duty_cycle"] {
         let sc = scenario(&fmu, name);
         let reference = reference(name);
@@ -80,15 +81,18 @@ fn main() {
             for tol in [1e-4, 1e-6, 1e-8] {
                 let n = (sc.t_stop / dt).round();
                 let t = best_time(budget, || {
-                    fmu.run(&sc, dt, tol, false, false);
+                    fmu.run(&sc, dt, tol, Reads::None, false);
                 });
-                let counted = fmu.run(&sc, dt, tol, true, false);
+                let counted = fmu.run(&sc, dt, tol, Reads::Record, false);
                 let acc = accuracy(&counted, &reference, dt);
-                let mut each = fmu.run(&sc, dt, tol, false, true).step_times;
+                let mut each = fmu.run(&sc, dt, tol, Reads::None, true).step_times;
                 let worst = percentile(&mut each, 1.0);
                 let median = percentile(&mut each, 0.5);
                 if name == "startup" && dt == 1e-3 {
-                    startup_1ms.push((tol, t));
+                    let t_read = best_time(budget, || {
+                        fmu.run(&sc, dt, tol, Reads::Discard, false);
+                    });
+                    startup_1ms.push((tol, t, t_read));
                 }
                 let _ = writeln!(
                     md,
@@ -112,11 +116,11 @@ fn main() {
     // Linear growth: the start-up run on to 200 s against 2 s.
     let mut long = scenario(&fmu, "startup");
     let t2 = best_time(budget, || {
-        fmu.run(&long, 1e-3, 1e-6, false, false);
+        fmu.run(&long, 1e-3, 1e-6, Reads::None, false);
     });
     long.t_stop = 200.0;
     let t200 = best_time(budget, || {
-        fmu.run(&long, 1e-3, 1e-6, false, false);
+        fmu.run(&long, 1e-3, 1e-6, Reads::None, false);
     });
     let _ = writeln!(
         md,
@@ -130,7 +134,7 @@ fn main() {
     // doStep plus reading every output, as a master reading all of them each step.
     let sc = scenario(&fmu, "startup");
     let t_read = best_time(budget, || {
-        fmu.run(&sc, 1e-3, 1e-6, true, false);
+        fmu.run(&sc, 1e-3, 1e-6, Reads::Discard, false);
     });
     let _ = writeln!(
         md,
@@ -139,10 +143,14 @@ fn main() {
     );
 
     if let Ok(python) = std::env::var("DHT_PYTHON") {
-        let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, CPU time:\n");
-        let _ = writeln!(md, "| tolerance | FMU, 1 ms steps [ms] | scipy, dense output [ms] | ratio | scipy, stopping every 1 ms [ms] | ratio |");
-        let _ = writeln!(md, "|---|---|---|---|---|---|");
-        for (tol, t) in startup_1ms {
+        // Like against like: the two integrators alone; then both producing
+        // all 17 outputs at every 1 ms point, scipy from its dense output or
+        // stopping there (as the reference makes its traces).
+        let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, CPU time in ms:\n");
+        let _ = writeln!(md, "| tolerance | FMU, doSteps only | scipy, integrating only | ratio | FMU, reading all outputs every 1 ms | scipy, all outputs from dense output | ratio | scipy, stopping every 1 ms | ratio |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+        for (tol, t, t_read) in startup_1ms {
+            let none = scipy_seconds(&python, "startup", tol, "none");
             let dense = scipy_seconds(&python, "startup", tol, "dense");
             let exact = if quick {
                 None
@@ -153,18 +161,21 @@ fn main() {
                 s.map(|s| format!("{:.1}", s * 1e3))
                     .unwrap_or_else(|| "n/a".into())
             };
-            let ratio = |s: Option<f64>| {
+            let ratio = |s: Option<f64>, t: f64| {
                 s.map(|s| format!("{:.0}", s / t))
                     .unwrap_or_else(|| "n/a".into())
             };
             let _ = writeln!(
                 md,
-                "| {tol:e} | {:.3} | {} | {} | {} | {} |",
+                "| {tol:e} | {:.3} | {} | {} | {:.3} | {} | {} | {} | {} |",
                 t * 1e3,
+                fmt(none),
+                ratio(none, t),
+                t_read * 1e3,
                 fmt(dense),
-                ratio(dense),
+                ratio(dense, t_read),
                 fmt(exact),
-                ratio(exact)
+                ratio(exact, t_read)
             );
         }
     }

@@ -210,6 +210,16 @@ pub fn reference(name: &str) -> BTreeMap<String, Vec<f64>> {
     names.into_iter().zip(cols).collect()
 }
 
+/// What a run does with the outputs at each communication point.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Reads {
+    None,
+    /// Read all 17 into one row and drop them: a master's cost, without the
+    /// harness's own (keeping 2000 rows costs page faults).
+    Discard,
+    Record,
+}
+
 pub struct Run {
     /// Outputs at every communication point (when recorded).
     pub outputs: Vec<[f64; 17]>,
@@ -276,9 +286,10 @@ impl Fmu {
         assert_eq!(unsafe { (self.do_step)(inst.c, t, dt, 1) }, 0);
     }
 
-    /// Runs `sc` at communication step `dt`. `record` reads every output at
-    /// every point; `time_each` times each doStep call on its own.
-    pub fn run(&self, sc: &Scenario, dt: f64, tol: f64, record: bool, time_each: bool) -> Run {
+    /// Runs `sc` at communication step `dt`, reading the outputs at every
+    /// point as `reads` says; `time_each` times each doStep call on its own.
+    pub fn run(&self, sc: &Scenario, dt: f64, tol: f64, reads: Reads, time_each: bool) -> Run {
+        let record = reads == Reads::Record;
         let inst = self.start(sc, tol);
         let n = (sc.t_stop / dt).round() as usize;
         let out_vrs: Vec<u32> = OUTPUTS.iter().map(|o| self.vrs[*o]).collect();
@@ -293,9 +304,12 @@ impl Fmu {
                 self.set(inst.c, *vr, v);
                 next += 1;
             }
-            if record {
+            if reads != Reads::None {
                 unsafe { (self.get_real)(inst.c, out_vrs.as_ptr(), 17, row.as_mut_ptr()) };
-                outputs.push(row);
+                if record {
+                    outputs.push(row);
+                }
+                std::hint::black_box(&row);
             }
             if k == n {
                 break;

@@ -68,6 +68,9 @@ Method
   interpolated), so the CSV values carry the full step accuracy; with
   --sampling dense, grid points inside a segment are taken from solve_ivp's
   dense output instead (Radau's collocation polynomial, one order lower).
+  simulate(..., sampling="none") integrates the same segments without
+  sampling between them (rows left NaN): the solver's own cost, for the
+  benchmark table's like-for-like timing; it makes no CSV.
 """
 
 import argparse
@@ -597,7 +600,7 @@ def simulate(scn, dt, rtol=1e-10, sampling="exact"):
     x, modes, sw = model.settle(0.0, x, inp, modes)
     stats.add(0.0, sw, "init")
 
-    out = np.empty((N + 1, len(model.columns)))
+    out = np.full((N + 1, len(model.columns)), np.nan)
     out[0] = model.outputs(0.0, x, inp, modes)
     if sampling == "exact":
         stops = list(range(1, N + 1))
