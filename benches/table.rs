@@ -85,7 +85,15 @@ fn main() {
                 });
                 let counted = fmu.run(&sc, dt, tol, Reads::Record, false);
                 let acc = accuracy(&counted, &reference, dt);
+                // Each doStep's time is its least over five runs: the
+                // worst doStep is then the FMU's, not an interrupt's.
                 let mut each = fmu.run(&sc, dt, tol, Reads::None, true).step_times;
+                for _ in 1..5 {
+                    let again = fmu.run(&sc, dt, tol, Reads::None, true).step_times;
+                    for (a, b) in each.iter_mut().zip(again) {
+                        *a = a.min(b);
+                    }
+                }
                 let worst = percentile(&mut each, 1.0);
                 let median = percentile(&mut each, 0.5);
                 if name == "startup" && dt == 1e-3 {
