@@ -14,6 +14,9 @@ fn benches(c: &mut Criterion) {
     g.bench_function("startup 2 s, 1 ms, tol 1e-6", |b| {
         b.iter(|| fmu.run(&startup, 1e-3, 1e-6, Reads::None, false))
     });
+    g.bench_function("startup 2 s, 1 ms, tol 1e-6, reading all outputs", |b| {
+        b.iter(|| fmu.run(&startup, 1e-3, 1e-6, Reads::Discard, false))
+    });
     g.bench_function("startup 2 s, 0.1 ms, tol 1e-6", |b| {
         b.iter(|| fmu.run(&startup, 1e-4, 1e-6, Reads::None, false))
     });
