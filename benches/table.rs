@@ -84,7 +84,7 @@ fn main() {
                     fmu.run(&sc, dt, tol, Reads::None, false);
                 });
                 let counted = fmu.run(&sc, dt, tol, Reads::Record, false);
-                let acc = accuracy(&counted, &reference, dt);
+                let acc = accuracy(&fmu, &counted, &reference, dt);
                 // Each doStep's time is its least over five runs: the
                 // worst doStep is then the FMU's, not an interrupt's.
                 let mut each = fmu.run(&sc, dt, tol, Reads::None, true).step_times;
@@ -146,13 +146,14 @@ fn main() {
     });
     let _ = writeln!(
         md,
-        "With all 17 Real outputs read at every communication point: {:.3} µs per doStep (start-up, 1 ms, 1e-6).",
+        "With all {} Real outputs read at every communication point: {:.3} µs per doStep (start-up, 1 ms, 1e-6).",
+        fmu.outputs.len(),
         t_read / 2000.0 * 1e6
     );
 
     if let Ok(python) = std::env::var("DHT_PYTHON") {
         // Like against like: the two integrators alone; then both producing
-        // all 17 outputs at every 1 ms point, scipy from its dense output or
+        // all outputs at every 1 ms point, scipy from its dense output or
         // stopping there (as the reference makes its traces).
         let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, CPU time in ms:\n");
         let _ = writeln!(md, "| tolerance | FMU, doSteps only | scipy, integrating only | ratio | FMU, reading all outputs every 1 ms | scipy, all outputs from dense output | ratio | scipy, stopping every 1 ms | ratio |");

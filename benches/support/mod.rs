@@ -38,6 +38,9 @@ pub struct Fmu {
     _lib: Library,
     pub guid: String,
     pub vrs: BTreeMap<String, u32>,
+    /// The Real outputs, as the modelDescription lists them.
+    pub outputs: Vec<String>,
+    output_vrs: Vec<u32>,
     instantiate: InstantiateFn,
     setup: unsafe extern "C" fn(Comp, c_int, f64, f64, c_int, f64) -> c_int,
     enter_init: unsafe extern "C" fn(Comp) -> c_int,
@@ -74,11 +77,16 @@ pub fn load() -> Fmu {
     std::fs::write(&path, so).unwrap();
     let guid = attr(&xml, "guid").expect("guid");
     let mut vrs = BTreeMap::new();
+    let mut outputs = Vec::new();
+    let mut output_vrs = Vec::new();
     for chunk in xml.split("<ScalarVariable").skip(1) {
-        vrs.insert(
-            attr(chunk, "name").unwrap(),
-            attr(chunk, "valueReference").unwrap().parse().unwrap(),
-        );
+        let name = attr(chunk, "name").unwrap();
+        let vr = attr(chunk, "valueReference").unwrap().parse().unwrap();
+        if attr(chunk, "causality").as_deref() == Some("output") && chunk.contains("<Real") {
+            outputs.push(name.clone());
+            output_vrs.push(vr);
+        }
+        vrs.insert(name, vr);
     }
     unsafe {
         let lib = Library::new(&path).unwrap();
@@ -102,6 +110,8 @@ pub fn load() -> Fmu {
             _lib: lib,
             guid,
             vrs,
+            outputs,
+            output_vrs,
         }
     }
 }
@@ -111,26 +121,6 @@ fn attr(s: &str, name: &str) -> Option<String> {
     let i = s.find(&key)? + key.len();
     Some(s[i..i + s[i..].find('"')?].to_owned())
 }
-
-pub const OUTPUTS: [&str; 17] = [
-    "pump_pressure",
-    "motor_pressure",
-    "motor_speed",
-    "relief_flow",
-    "pump_flow",
-    "valve_flow",
-    "pump_torque",
-    "motor_torque",
-    "E_pump",
-    "E_load",
-    "E_relief",
-    "E_valve",
-    "E_leakage",
-    "E_friction",
-    "E_stored",
-    "efficiency",
-    "E_makeup",
-];
 
 /// A scenario of tests/scenarios.json as timed input changes, with the
 /// value references already looked up (a master sets by reference; looking
@@ -214,15 +204,16 @@ pub fn reference(name: &str) -> BTreeMap<String, Vec<f64>> {
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub enum Reads {
     None,
-    /// Read all 17 into one row and drop them: a master's cost, without the
+    /// Read all Real outputs into one row and drop them: a master's cost, without the
     /// harness's own (keeping 2000 rows costs page faults).
     Discard,
     Record,
 }
 
 pub struct Run {
-    /// Outputs at every communication point (when recorded).
-    pub outputs: Vec<[f64; 17]>,
+    /// The Real outputs (in `Fmu::outputs` order) at every communication
+    /// point, when recorded.
+    pub outputs: Vec<Vec<f64>>,
     pub steps: i32,
     pub rhs: i32,
     pub jac: i32,
@@ -292,11 +283,11 @@ impl Fmu {
         let record = reads == Reads::Record;
         let inst = self.start(sc, tol);
         let n = (sc.t_stop / dt).round() as usize;
-        let out_vrs: Vec<u32> = OUTPUTS.iter().map(|o| self.vrs[*o]).collect();
         let mut outputs = Vec::with_capacity(if record { n + 1 } else { 0 });
         let mut step_times = Vec::with_capacity(if time_each { n } else { 0 });
         let mut next = 0;
-        let mut row = [0.0; 17];
+        let out_vrs = &self.output_vrs;
+        let mut row = vec![0.0; out_vrs.len()];
         for k in 0..=n {
             let t = k as f64 * dt;
             while next < sc.changes.len() && sc.changes[next].0 <= t + 1e-9 {
@@ -305,9 +296,11 @@ impl Fmu {
                 next += 1;
             }
             if reads != Reads::None {
-                unsafe { (self.get_real)(inst.c, out_vrs.as_ptr(), 17, row.as_mut_ptr()) };
+                unsafe {
+                    (self.get_real)(inst.c, out_vrs.as_ptr(), out_vrs.len(), row.as_mut_ptr())
+                };
                 if record {
-                    outputs.push(row);
+                    outputs.push(row.clone());
                 }
                 std::hint::black_box(&row);
             }
@@ -346,11 +339,13 @@ impl Fmu {
 /// Largest deviation of any output from the reference, as a fraction of
 /// that output's range, over the communication points on the reference's
 /// 1 ms grid.
-pub fn accuracy(run: &Run, reference: &BTreeMap<String, Vec<f64>>, dt: f64) -> f64 {
+pub fn accuracy(fmu: &Fmu, run: &Run, reference: &BTreeMap<String, Vec<f64>>, dt: f64) -> f64 {
     let ref_dt = 1e-3;
     let mut worst: f64 = 0.0;
-    for (j, o) in OUTPUTS.iter().enumerate() {
-        let r = &reference[*o];
+    for (j, o) in fmu.outputs.iter().enumerate() {
+        let r = reference
+            .get(o)
+            .unwrap_or_else(|| panic!("the reference has no column {o}"));
         let (lo, hi) = r
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {

@@ -1,30 +1,11 @@
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common};
+use fmi::schema::fmi2::{Causality, ScalarVariableElement};
 use fmi::traits::FmiImport;
 use fmi_import_check::{fmu_path_of, read_csv, root, DIGITAL};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-
-const OUTPUTS: [&str; 17] = [
-    "pump_pressure",
-    "motor_pressure",
-    "motor_speed",
-    "relief_flow",
-    "pump_flow",
-    "valve_flow",
-    "pump_torque",
-    "motor_torque",
-    "E_pump",
-    "E_load",
-    "E_relief",
-    "E_valve",
-    "E_leakage",
-    "E_friction",
-    "E_stored",
-    "efficiency",
-    "E_makeup",
-];
 
 struct Fmu {
     import: Fmi2Import,
@@ -41,6 +22,20 @@ impl Fmu {
         Fmu {
             import: fmi::import::from_path(&path).expect("the fmi crate imports the FMU"),
         }
+    }
+
+    /// The Real outputs, as the model description lists them.
+    fn outputs(&self) -> Vec<String> {
+        self.import
+            .model_description()
+            .model_variables
+            .variables
+            .iter()
+            .filter(|v| {
+                v.causality == Causality::Output && matches!(v.elem, ScalarVariableElement::Real(_))
+            })
+            .map(|v| v.name.clone())
+            .collect()
     }
 
     fn vr(&self, name: &str) -> u32 {
@@ -102,11 +97,10 @@ impl Fmu {
                     .insert(r["input"].as_str().unwrap().to_owned(), v.into());
             }
         }
-        let vrs: Vec<u32> = OUTPUTS.iter().map(|o| self.vr(o)).collect();
-        let mut out: BTreeMap<String, Vec<f64>> = OUTPUTS
-            .iter()
-            .map(|o| (o.to_string(), Vec::new()))
-            .collect();
+        let outputs = self.outputs();
+        let vrs: Vec<u32> = outputs.iter().map(|o| self.vr(o)).collect();
+        let mut out: BTreeMap<String, Vec<f64>> =
+            outputs.iter().map(|o| (o.clone(), Vec::new())).collect();
         let mut vals = vec![0.0; vrs.len()];
         let mut t = 0.0;
         for k in 0..=n {
@@ -114,8 +108,8 @@ impl Fmu {
                 self.set(&mut inst, s);
             }
             inst.get_real(&vrs, &mut vals).expect("getReal");
-            for (o, v) in OUTPUTS.iter().zip(&vals) {
-                out.get_mut(*o).unwrap().push(*v);
+            for (o, v) in outputs.iter().zip(&vals) {
+                out.get_mut(o).unwrap().push(*v);
             }
             if k == n {
                 break;
@@ -157,8 +151,10 @@ fn the_fmi_crate_reads_the_model_description() {
         assert_eq!(md.fmi_version, "2.0");
         assert_eq!(md.model_name, model);
         assert!(md.co_simulation.is_some());
-        // The Real outputs above, and the solver's four Integer counters.
-        assert_eq!(md.model_structure.outputs.unknowns.len(), OUTPUTS.len() + 4);
+        // The 17 Real outputs of MODEL.md, and the solver's four Integer
+        // counters.
+        assert_eq!(fmu.outputs().len(), 17);
+        assert_eq!(md.model_structure.outputs.unknowns.len(), 17 + 4);
     }
 }
 
@@ -178,9 +174,10 @@ fn both_importers_and_the_reference_agree() {
         let res = fmus[model].simulate(&sc, 1e-3);
         let reference = read_csv(&root().join(format!("tests/reference/{name}.csv")))
             .unwrap_or_else(|| panic!("reference trace for {name}"));
-        for o in OUTPUTS {
-            let r = &reference[o];
-            let x = &res[o];
+        for (o, x) in &res {
+            let r = reference
+                .get(o)
+                .unwrap_or_else(|| panic!("{name}: the reference has no {o}"));
             assert_eq!(r.len(), x.len(), "{name}/{o}: length");
             let floor = if o.contains("pressure") {
                 1e3
@@ -204,9 +201,9 @@ fn both_importers_and_the_reference_agree() {
         if let Some(dir) = &traces {
             let fmpy = read_csv(&dir.join(format!("fmpy_{name}.csv")))
                 .unwrap_or_else(|| panic!("fmpy trace for {name} in {}", dir.display()));
-            for o in OUTPUTS {
+            for (o, x) in &res {
                 // Same binary, same inputs, same calls: the same numbers.
-                for (k, (a, b)) in fmpy[o].iter().zip(&res[o]).enumerate() {
+                for (k, (a, b)) in fmpy[o].iter().zip(x).enumerate() {
                     assert!(
                         a == b || (a - b).abs() <= 1e-12 * a.abs().max(b.abs()),
                         "{name}/{o}[{k}]: fmpy {a} vs fmi crate {b}"
