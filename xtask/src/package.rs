@@ -15,7 +15,7 @@ pub fn write_fmus(root: &Path) -> Result<Vec<PathBuf>, String> {
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
     let lib = target.join("release/libdht.so");
-    let binary = std::fs::read(&lib).map_err(|e| format!("{}: {e}", lib.display()))?;
+    let binary = stripped(&lib)?;
     let template = std::fs::read_to_string(root.join("modelDescription/documentation.html"))
         .map_err(|e| e.to_string())?;
     table
@@ -23,6 +23,26 @@ pub fn write_fmus(root: &Path) -> Result<Vec<PathBuf>, String> {
         .iter()
         .map(|t| write_fmu(root, t, &binary, &template))
         .collect()
+}
+
+/// The binary without its debug information: the release profile keeps it
+/// for profiling, and it would be four fifths of the FMU. Unstripped, with
+/// a note, where binutils' objcopy is missing.
+fn stripped(lib: &Path) -> Result<Vec<u8>, String> {
+    let out = lib.with_extension("stripped.so");
+    let ok = std::process::Command::new("objcopy")
+        .arg("--strip-debug")
+        .arg(lib)
+        .arg(&out)
+        .status()
+        .is_ok_and(|s| s.success());
+    let path = if ok {
+        out.as_path()
+    } else {
+        eprintln!("note: objcopy failed or is missing; the FMU keeps its debug information");
+        lib
+    };
+    std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn write_fmu(
