@@ -6,21 +6,35 @@ use dht::fmi2::exports::*;
 use dht::fmi2::types::*;
 use dht::variables::{vr, MODELS};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// Per thread: the test harness's own thread allocates when it first parks
+// waiting for the test (its channel's wait context), at a moment that
+// depends on the machine's load. Only the thread calling doStep counts.
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.alloc(l)
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         System.dealloc(p, l)
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.realloc(p, l, n)
     }
 }
@@ -28,8 +42,6 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
-/// Both models in one test: the counter is global, so tests in parallel
-/// threads would count each other's allocations.
 #[test]
 fn a_simulation_allocates_nothing_per_step() {
     for model in 0..MODELS.len() {
@@ -57,7 +69,7 @@ fn run(model: usize) {
         assert_eq!(fmi2ExitInitializationMode(c), fmi2OK);
         let outs: Vec<u32> = (vr::PUMP_PRESSURE..=vr::E_MAKEUP).collect();
         let mut vals = vec![0.0; outs.len()];
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = allocations();
         // About half the flow, or all of it, in either model's own input.
         let full_flow = |on: bool| {
             if digital {
@@ -87,7 +99,7 @@ fn run(model: usize) {
                 fmi2OK
             );
         }
-        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        let after = allocations();
         fmi2FreeInstance(c);
         assert_eq!(
             after - before,
