@@ -121,11 +121,15 @@ fn main() {
     }
     eprintln!();
 
+    // The start-up at 1 ms and 1e-6, as timed for the table above.
+    let &(_, t2, t_read) = startup_1ms
+        .iter()
+        .find(|r| r.0 == 1e-6)
+        .expect("the start-up at 1e-6 was timed");
+
     // Linear growth: the start-up run on to 200 s against 2 s.
     let mut long = scenario(&fmu, "startup");
-    let t2 = best_time(budget, || {
-        fmu.run(&long, 1e-3, 1e-6, Reads::None, false);
-    });
+    let steps_2s = (long.t_stop / 1e-3).round();
     long.t_stop = 200.0;
     let t200 = best_time(budget, || {
         fmu.run(&long, 1e-3, 1e-6, Reads::None, false);
@@ -140,15 +144,11 @@ fn main() {
     );
 
     // doStep plus reading every output, as a master reading all of them each step.
-    let sc = scenario(&fmu, "startup");
-    let t_read = best_time(budget, || {
-        fmu.run(&sc, 1e-3, 1e-6, Reads::Discard, false);
-    });
     let _ = writeln!(
         md,
         "With all {} Real outputs read at every communication point: {:.3} µs per doStep (start-up, 1 ms, 1e-6).",
         fmu.outputs.len(),
-        t_read / 2000.0 * 1e6
+        t_read / steps_2s * 1e6
     );
 
     if let Ok(python) = std::env::var("DHT_PYTHON") {
