@@ -230,6 +230,15 @@ struct Inverse<const N: usize> {
 
 impl<const N: usize> Inverse<N> {
     fn new(m: SMatrix<f64, N, N>) -> Option<Self> {
+        if N == 4 {
+            if let Some(inv) = cofactor_inverse_4(&m) {
+                return Some(Inverse { inv });
+            }
+        }
+        Self::gauss_jordan(m)
+    }
+
+    fn gauss_jordan(m: SMatrix<f64, N, N>) -> Option<Self> {
         let mut a = [[0.0; N]; N];
         let mut b = [[0.0; N]; N];
         for i in 0..N {
@@ -278,10 +287,70 @@ impl<const N: usize> Inverse<N> {
     }
 }
 
+/// The inverse of a 4 x 4 matrix as its adjugate over its determinant,
+/// from the twelve 2 x 2 minors of its upper and lower row pairs. It takes
+/// about half of Gauss-Jordan's instructions and has no data-dependent
+/// branches, and its chain of dependent operations is short: products,
+/// the determinant, one division. The formula is exact under any row and
+/// column scaling (the iteration matrix's rows differ by many orders of
+/// magnitude), and its cancellations are those the Schur complements of
+/// elimination suffer too. `None` for a determinant that is zero,
+/// subnormal or not finite, or a result that is not finite: the caller
+/// then pivots.
+#[inline(always)]
+fn cofactor_inverse_4<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let a = |i: usize, j: usize| m[(i, j)];
+    let s0 = a(0, 0) * a(1, 1) - a(1, 0) * a(0, 1);
+    let s1 = a(0, 0) * a(1, 2) - a(1, 0) * a(0, 2);
+    let s2 = a(0, 0) * a(1, 3) - a(1, 0) * a(0, 3);
+    let s3 = a(0, 1) * a(1, 2) - a(1, 1) * a(0, 2);
+    let s4 = a(0, 1) * a(1, 3) - a(1, 1) * a(0, 3);
+    let s5 = a(0, 2) * a(1, 3) - a(1, 2) * a(0, 3);
+    let c5 = a(2, 2) * a(3, 3) - a(3, 2) * a(2, 3);
+    let c4 = a(2, 1) * a(3, 3) - a(3, 1) * a(2, 3);
+    let c3 = a(2, 1) * a(3, 2) - a(3, 1) * a(2, 2);
+    let c2 = a(2, 0) * a(3, 3) - a(3, 0) * a(2, 3);
+    let c1 = a(2, 0) * a(3, 2) - a(3, 0) * a(2, 2);
+    let c0 = a(2, 0) * a(3, 1) - a(3, 0) * a(2, 1);
+    let det = (s0 * c5 - s1 * c4) + (s2 * c3 + s3 * c2) + (s5 * c0 - s4 * c1);
+    if !det.is_normal() {
+        return None;
+    }
+    let d = 1.0 / det;
+    let b = [
+        [
+            a(1, 1) * c5 - a(1, 2) * c4 + a(1, 3) * c3,
+            -a(0, 1) * c5 + a(0, 2) * c4 - a(0, 3) * c3,
+            a(3, 1) * s5 - a(3, 2) * s4 + a(3, 3) * s3,
+            -a(2, 1) * s5 + a(2, 2) * s4 - a(2, 3) * s3,
+        ],
+        [
+            -a(1, 0) * c5 + a(1, 2) * c2 - a(1, 3) * c1,
+            a(0, 0) * c5 - a(0, 2) * c2 + a(0, 3) * c1,
+            -a(3, 0) * s5 + a(3, 2) * s2 - a(3, 3) * s1,
+            a(2, 0) * s5 - a(2, 2) * s2 + a(2, 3) * s1,
+        ],
+        [
+            a(1, 0) * c4 - a(1, 1) * c2 + a(1, 3) * c0,
+            -a(0, 0) * c4 + a(0, 1) * c2 - a(0, 3) * c0,
+            a(3, 0) * s4 - a(3, 1) * s2 + a(3, 3) * s0,
+            -a(2, 0) * s4 + a(2, 1) * s2 - a(2, 3) * s0,
+        ],
+        [
+            -a(1, 0) * c3 + a(1, 1) * c1 - a(1, 2) * c0,
+            a(0, 0) * c3 - a(0, 1) * c1 + a(0, 2) * c0,
+            -a(3, 0) * s3 + a(3, 1) * s1 - a(3, 2) * s0,
+            a(2, 0) * s3 - a(2, 1) * s1 + a(2, 2) * s0,
+        ],
+    ];
+    let inv = SMatrix::<f64, N, N>::from_fn(|i, j| b[i][j] * d);
+    inv.iter().all(|v| v.is_finite()).then_some(inv)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Matrix3;
+    use nalgebra::{Matrix3, Matrix4};
 
     /// Zero leading pivots force row exchanges; a singular matrix is refused.
     #[test]
@@ -294,5 +363,48 @@ mod tests {
         assert!((m * x - b).abs().max() < 1e-15);
         let singular = Matrix3::new(1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.0, 1.0, 1.0);
         assert!(Inverse::new(singular).is_none());
+    }
+
+    /// The 4 x 4 closed form against pivoted elimination, on matrices
+    /// whose rows and columns are scaled over twenty orders of magnitude
+    /// (as the iteration matrix's are: pascal, rad/s, m3/s), with zero
+    /// entries where the model has them; and a singular matrix refused.
+    #[test]
+    fn the_four_by_four_closed_form_agrees_with_elimination() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..2000 {
+            let row: [f64; 4] = std::array::from_fn(|_| 10f64.powf(20.0 * uniform() - 10.0));
+            let col: [f64; 4] = std::array::from_fn(|_| 10f64.powf(20.0 * uniform() - 10.0));
+            let m = Matrix4::from_fn(|i, j| {
+                let zero = case % 3 == 0 && (i + 2 * j) % 5 == 1;
+                let v = if zero { 0.0 } else { 2.0 * uniform() - 1.0 };
+                // Diagonal weight as 1/(gamma h) gives the iteration matrix.
+                let d = if i == j { 3.0 * uniform() } else { 0.0 };
+                (v + d) * row[i] * col[j]
+            });
+            let closed = cofactor_inverse_4(&m).expect("regular");
+            let gj = Inverse::gauss_jordan(m).expect("regular").inv;
+            // Compare in the scaled frame, where the matrix is of order one.
+            let scaled = |a: &Matrix4<f64>| Matrix4::from_fn(|i, j| a[(i, j)] * col[i] * row[j]);
+            let (c, g) = (scaled(&closed), scaled(&gj));
+            let err = (c - g).abs().max() / g.abs().max();
+            assert!(err < 1e-9, "case {case}: relative difference {err:e}");
+        }
+        let singular = Matrix4::new(
+            1.0, 2.0, 3.0, 4.0, 2.0, 4.0, 6.0, 8.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0,
+        );
+        assert!(cofactor_inverse_4(&singular).is_none());
+        assert!(Inverse::new(singular).is_none());
+        let swapped = Matrix4::new(
+            0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 4.0, 0.0,
+        );
+        let inv = Inverse::new(swapped).expect("regular").inv;
+        assert!((inv * swapped - Matrix4::identity()).abs().max() < 1e-15);
     }
 }
