@@ -39,9 +39,11 @@ pub const EVENT_NAMES: [&str; NE] = [
     "motor-line make-up valve",
 ];
 
-/// Scales that make the states and indicators of order one; the
-/// integrator's absolute tolerances are the relative one times these.
-pub const STATE_SCALE: [f64; NX] = [1e6, 1e6, 10.0, 1e-4];
+/// Nominal magnitudes of the states: 100 bar, about 1000 rpm, 60 l/min
+/// (the pumps' full flow is 43 l/min). The integrator's absolute
+/// tolerances are the relative one times these, as the reference's are,
+/// and Model Exchange importers scale theirs by the same nominals.
+pub const STATE_SCALE: [f64; NX] = [1e7, 1e7, 100.0, 1e-3];
 // Reciprocals: the indicators are evaluated at every step.
 const PER_PRESSURE: f64 = 1e-6;
 const PER_SPEED: f64 = 0.1;

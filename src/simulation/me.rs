@@ -7,9 +7,19 @@ use crate::solver::{HybridSystem, Vector, DEADBAND};
 use crate::variables::{variable_in, DERIVATIVE_VRS, STATE_VRS};
 
 /// Nominal magnitudes of the states, so that states divided by them are of
-/// order one: 100 bar, 1000 rpm, 10 l/min, 10 kJ, and 1 J for the small
-/// make-up work. Importers scale their absolute tolerances by these.
-pub const NOMINALS: [f64; NS] = [1e7, 1e7, 100.0, 1e-4, 1e4, 1e4, 1e4, 1e4, 1e4, 1e4, 1.0];
+/// order one: the integrator's scales for x, then 10 kJ for the energies
+/// and 1 J for the small make-up work. Importers scale their absolute
+/// tolerances by these.
+pub const NOMINALS: [f64; NS] = {
+    let mut n = [1e4; NS];
+    let mut i = 0;
+    while i < NX {
+        n[i] = model::STATE_SCALE[i];
+        i += 1;
+    }
+    n[NX + model::E_MAKEUP] = 1.0;
+    n
+};
 
 /// What fmi2NewDiscreteStates reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

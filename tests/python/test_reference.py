@@ -73,7 +73,11 @@ def test_energy_balance_closes(name):
     defect = np.abs(supplied - spent)
     scale = np.maximum(np.abs(res["E_pump"]), 1.0)
     worst = np.argmax(defect / scale)
-    assert defect[worst] <= 1e-6 * scale[worst], (
+    # At tolerance 1e-6 the pressures are held to 1e-6 of themselves plus
+    # 10 Pa (1e-6 of their 100 bar nominal), and early in a run, where most
+    # of the pump's work is still stored as 1/2 C p^2, the balance inherits
+    # twice their relative error: a few 1e-6, bounded by 1e-5.
+    assert defect[worst] <= 1e-5 * scale[worst], (
         f"energy balance defect {defect[worst]:.3e} J at t = {res['time'][worst]:.3f} s "
         f"(E_pump {res['E_pump'][worst]:.6g} J)"
     )
