@@ -241,6 +241,9 @@ struct Flows {
     disp: f64,
     q_r: f64,
     dq_r: f64,
+    /// The valve's orifice term and conductance, q_r = g_r f_r.
+    f_r: f64,
+    g_r: f64,
     q_mp: f64,
     dq_mp: f64,
     q_ms: f64,
@@ -394,6 +397,8 @@ impl Model {
             disp,
             q_r: g_r * fr,
             dq_r: g_r * dfr,
+            f_r: fr,
+            g_r,
             q_mp,
             dq_mp,
             q_ms,
@@ -423,10 +428,13 @@ impl Model {
             0.0
         };
         Vector::<NX>::from([
-            // The valve flow, behind a square root, is added last: it
-            // arrives last, and the other terms are summed meanwhile.
-            ((f.q_p - p.pump_leakage * pp - f.q_z + f.q_mp) - f.q_r) * k.inv_c_p,
-            ((f.q_ms - p.motor_displacement * ws - p.motor_leakage * ps) + f.q_r) * k.inv_c_s,
+            // The valve flow, behind a square root, arrives last: the other
+            // terms are summed and scaled meanwhile, and it enters through
+            // one product with its conductance already over the capacitance.
+            (f.q_p - p.pump_leakage * pp - f.q_z + f.q_mp) * k.inv_c_p
+                - f.f_r * (f.g_r * k.inv_c_p),
+            (f.q_ms - p.motor_displacement * ws - p.motor_leakage * ps) * k.inv_c_s
+                + f.f_r * (f.g_r * k.inv_c_s),
             dw,
             dqz,
         ])
@@ -547,12 +555,16 @@ impl HybridSystem<NX, NQ, NE> for Model {
         (self.state_rates(&f, x), de)
     }
 
+    // Inlined into the Rosenbrock stages: as a call, the stage's state and
+    // derivatives would pass through memory on the step's critical path.
+    #[inline(always)]
     fn rhs_x(&self, t: f64, x: &Vector<NX>) -> Vector<NX> {
         self.state_rates(&self.flows_with::<false>(t, x), x)
     }
 
+    #[inline(always)]
     fn jacobian_x(&self, t: f64, x: &Vector<NX>) -> StateJacobian<NX> {
-        self.state_jacobian(&self.flows(t, x))
+        self.state_jacobian(&self.flows_with::<true>(t, x))
     }
 
     fn jacobian(&self, t: f64, x: &Vector<NX>) -> Jacobian<NX, NQ> {

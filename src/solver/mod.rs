@@ -422,6 +422,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
 
             // Error-controlled attempts.
             let (r, f1x, f1q, g) = loop {
+                let history = self.h_old / (h * self.err_old * 0.9);
                 let r = rodas5p::step(sys, t0, &x0, h, &f0x, &jac);
                 let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
                 // The continuous output answers for the communication
@@ -447,9 +448,11 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let ok = err.is_finite() && err <= 1.0 && r.finite();
                 let root = tenth_root(err2);
                 if ok {
-                    let mut fac = (root / 0.9).clamp(1.0 / 6.0, 5.0);
+                    // The new step waits on this: multiplications only, the
+                    // history's factor formed before the error was known.
+                    let mut fac = (root * (1.0 / 0.9)).clamp(1.0 / 6.0, 5.0);
                     if !self.first {
-                        let pred = (self.h_old / h) * (root * root / self.err_old) / 0.9;
+                        let pred = (root * root) * history;
                         fac = fac.max(pred.clamp(1.0 / 6.0, 5.0));
                     }
                     let mut h_new = h / fac;
@@ -633,11 +636,11 @@ fn tenth_root(x: f64) -> f64 {
     let bits = x.to_bits();
     let e = ((bits >> 52) as i64) - 1023;
     let u = f64::from_bits((bits & ((1u64 << 52) - 1)) | (1023u64 << 52)) - 1.5;
-    let m = 1.0413792776440156
-        + u * (0.06942632583274976
-            + u * (-0.02078900895497788
-                + u * (0.008758157913050664
-                    + u * (-0.004699728546557606 + u * 0.0025137769782691416))));
+    // Estrin's scheme: half the dependent operations of Horner's.
+    let u2 = u * u;
+    let m = (1.0413792776440156 + u * 0.06942632583274976)
+        + u2 * (-0.02078900895497788 + u * 0.008758157913050664)
+        + (u2 * u2) * (-0.004699728546557606 + u * 0.0025137769782691416);
     let (q, r) = (e.div_euclid(10), e.rem_euclid(10));
     f64::from_bits(((q + 1023) as u64) << 52) * TWO_TO_TENTHS[r as usize] * m
 }
