@@ -567,13 +567,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     where
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        let mut g = [*g0, *g1, *g1, *g1, *g1];
-        let mut fx = [Vector::<N>::zeros(); 3];
-        for (j, &s) in LOBATTO.iter().enumerate() {
-            (fx[j], g[j + 1]) = sys.rhs(t0 + s * h, &r.dense.x_at(x0, &r.x, s));
-        }
+        let at = |j: usize| {
+            let s = LOBATTO[j];
+            sys.rhs(t0 + s * h, &r.dense.x_at(x0, &r.x, s))
+        };
+        let (n0, n1, n2) = (at(0), at(1), at(2));
         self.stats.rhs_evals += 11;
-        (g, fx)
+        ([*g0, n0.1, n1.1, n2.1, *g1], [n0.0, n1.0, n2.0])
     }
 
     /// Accept the step of size `h` from (t0, x0): the state, its continuous
