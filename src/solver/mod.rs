@@ -444,8 +444,9 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 // once over the step (it integrates to about the step's own
                 // error) peaks at about three times that integral.
                 let err2 = norm2(&r.err_x).max(dense2 * (1.0 / 9.0));
-                let err = err2.sqrt();
-                let ok = err.is_finite() && err <= 1.0 && r.finite();
+                // (No square root on the way to the next step: the test
+                // holds for the squared norm as for the norm.)
+                let ok = err2 <= 1.0 && r.finite();
                 let root = tenth_root(err2);
                 if ok {
                     // The new step waits on this: multiplications only, the
@@ -476,7 +477,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 // (A step rejected for a non-finite result may show a small
                 // or zero error: its weights vanish. It is cut like one with
                 // an infinite error, so a rejection always shrinks h.)
-                h /= if err > 1.0 && err.is_finite() {
+                h /= if err2 > 1.0 && err2.is_finite() {
                     (err2.powf(1.0 / 6.0) / 0.9).clamp(1.0 / 6.0, 5.0)
                 } else {
                     6.0
