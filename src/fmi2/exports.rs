@@ -456,8 +456,10 @@ pub unsafe extern "C" fn fmi2DoStep(
     do_step_guarded(c, currentCommunicationPoint, communicationStepSize)
 }
 
+// `extern "C"` (it cannot unwind: `guarded` catches panics), so the fast
+// path above reaches it by a jump, without a frame of its own.
 #[inline(never)]
-fn do_step_guarded(
+extern "C" fn do_step_guarded(
     c: fmi2Component,
     currentCommunicationPoint: fmi2Real,
     communicationStepSize: fmi2Real,
