@@ -421,10 +421,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             self.stats.jacobian_evals += 1;
 
             // Error-controlled attempts.
-            let (r, f1x, f1q, g) = loop {
+            // Each attempt fills these in place, rather than moving them
+            // out of the loop when it ends.
+            let (mut r, mut f1x, mut f1q, mut g);
+            loop {
                 let history = self.h_old / (h * self.err_old * 0.9);
-                let r = rodas5p::step(sys, t0, &x0, h, &f0x, &jac);
-                let (f1x, f1q) = sys.rhs(t0 + h, &r.x);
+                r = rodas5p::step(sys, t0, &x0, h, &f0x, &jac);
+                (f1x, f1q) = sys.rhs(t0 + h, &r.x);
                 // The continuous output answers for the communication
                 // points, so its error is controlled as well, by its defect
                 // (slope against the right-hand side there) at the inner
@@ -432,7 +435,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 let w = self.error_weights(&x0, &r.x);
                 // Squared norms: one root per attempt instead of four.
                 let norm2 = |e: &Vector<N>| e.component_mul(&w).norm_squared() / N as f64;
-                let (g, fx_nodes) = self.at_nodes(sys, t0, &x0, h, &r, &f0q, &f1q);
+                let fx_nodes;
+                (g, fx_nodes) = self.at_nodes(sys, t0, &x0, h, &r, &f0q, &f1q);
                 let mut dense2 = 0.0f64;
                 for (&s, fx) in LOBATTO.iter().zip(&fx_nodes) {
                     let defect = r.dense.slope_at(&x0, &r.x, s) - fx * h;
@@ -466,7 +470,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                     self.err_old = root.max(ERR_OLD_FLOOR);
                     self.h = h_new;
                     self.stats.steps += 1;
-                    break (r, f1x, f1q, g);
+                    break;
                 }
                 self.stats.rejected += 1;
                 self.rejected_last = true;
@@ -486,7 +490,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 if h < self.h_min.max(t0.abs() * 1e-15) {
                     return Err(SolverError::StepTooSmall { t: t0, h });
                 }
-            };
+            }
 
             // Events: an indicator now on the side its mode forbids.
             let t1 = t0 + h;
