@@ -723,6 +723,10 @@ impl Simulation {
     #[inline(never)]
     fn integrate_to(&mut self, t_end: f64) -> Result<(), StepFailure> {
         self.sync_inputs();
+        // The state at the communication point, taken before the integrator
+        // steps on: a failed step keeps it, and the internal step that
+        // covered it may be gone by then.
+        self.sample_now();
         self.events.count = 0;
         let events = &mut self.events;
         let r = self

@@ -240,15 +240,18 @@ def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable(model):
     for k in range(100):
         f.doStep(k * 1e-3, 1e-3)
     saved = f.getFMUstate()
-    before = inst.get(OUTPUTS)
+    # No output is read at 0.1 before the failing step: the step itself must
+    # keep the state there (the integrator has run past it and overwritten
+    # the internal step that covered it).
     # The rest of the start-up transient needs far more than 40 steps.
     assert status_of(lambda: f.doStep(0.1, 1.0)) == fmi2Discard
     text = inst.log.text()
     assert "max_internal_steps = 40" in text and "reached t =" in text
     assert f.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.1)
-    assert inst.get(OUTPUTS) == before  # the state is kept at the last communication point
+    kept = inst.get(OUTPUTS)
     assert status_of(lambda: f.doStep(0.1, 1e-3)) == fmi2Error  # stepFailed: no more steps
     f.setFMUstate(saved)
+    assert inst.get(OUTPUTS) == kept  # the state was kept at the last communication point
     f.doStep(0.1, 1e-3)  # restored: it continues
     f.reset()
     f.setupExperiment(startTime=0.0)
