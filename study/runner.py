@@ -35,9 +35,14 @@ from fmpy.fmi2 import (
 from . import controllers, duty_cycle
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# Absolute: the Dask workers may run from another directory.
 FMUS = {
-    "digital": pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu")),
-    "variable": pathlib.Path(os.environ.get("HT_FMU", ROOT / "fmu" / "HydrostaticTransmission.fmu")),
+    "digital": pathlib.Path(
+        os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu")
+    ).resolve(),
+    "variable": pathlib.Path(
+        os.environ.get("HT_FMU", ROOT / "fmu" / "HydrostaticTransmission.fmu")
+    ).resolve(),
 }
 
 OUTPUTS = (

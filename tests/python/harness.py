@@ -23,7 +23,8 @@ from fmpy.fmi2 import (
 )
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-FMU = pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu"))
+# Absolute: some tests and the Dask workers run from other directories.
+FMU = pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu")).resolve()
 SCENARIOS = json.loads((ROOT / "tests" / "scenarios.json").read_text())
 REFERENCE = ROOT / "tests" / "reference"
 DIGITAL = "DigitalHydrostaticTransmission"
