@@ -663,7 +663,8 @@ impl Simulation {
         if !fine {
             return Err(self.refusal(t, h));
         }
-        if self.step_within(t, h) {
+        if !self.inputs_touched && t_end <= self.integrator.t {
+            self.move_within(t_end);
             return Ok(());
         }
         self.integrate_to(t_end)
@@ -683,11 +684,18 @@ impl Simulation {
             && self.is_now(t)
             && t_end > self.time;
         if applies {
-            self.events.count = 0;
-            self.time = t_end;
-            self.sampled = false;
+            self.move_within(t_end);
         }
         applies
+    }
+
+    /// Moves the communication time to `t_end`, inside the integrator's
+    /// last step: the state there is sampled when first needed.
+    #[inline(always)]
+    fn move_within(&mut self, t_end: f64) {
+        self.events.count = 0;
+        self.time = t_end;
+        self.sampled = false;
     }
 
     /// Whether `t` is the FMU's time, to rounding (a master may sum its
