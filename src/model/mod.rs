@@ -562,6 +562,8 @@ impl HybridSystem<NX, NQ, NE> for Model {
         self.state_rates(&self.flows_with::<false>(t, x), x)
     }
 
+    // `flows_with` rather than `flows`, to be inlined here too; `flows`
+    // stays a call for the Model Exchange and output-gradient users.
     #[inline(always)]
     fn jacobian_x(&self, t: f64, x: &Vector<NX>) -> StateJacobian<NX> {
         self.state_jacobian(&self.flows_with::<true>(t, x))

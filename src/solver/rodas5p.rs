@@ -226,10 +226,12 @@ where
     }
 }
 
-/// The inverse of the small iteration matrix, by Gauss-Jordan elimination
-/// with partial pivoting. Eight solves a step against one matrix of size
-/// four: a matrix-vector product has no chain of dependent operations, where
-/// forward and back substitution do, and costs fewer instructions.
+/// The inverse of the small iteration matrix: in closed form for size four
+/// (`cofactor_inverse_4`), else or where that fails by Gauss-Jordan
+/// elimination with partial pivoting. Eight solves a step against one
+/// matrix of size four: a matrix-vector product has no chain of dependent
+/// operations, where forward and back substitution do, and costs fewer
+/// instructions.
 struct Inverse<const N: usize> {
     inv: SMatrix<f64, N, N>,
 }
