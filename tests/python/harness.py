@@ -481,6 +481,19 @@ def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=None, steps_per_point=1, 
     return res
 
 
+def save_trace(res, outputs, name):
+    """Writes a Co-Simulation result to DHT_TRACES/`name`.csv, if that is
+    set, for the second importer (tests/fmi_import), which must agree."""
+    traces = os.environ.get("DHT_TRACES")
+    if traces:
+        cols = ["time"] + list(outputs)
+        np.savetxt(
+            pathlib.Path(traces) / f"{name}.csv",
+            np.column_stack([res[c] for c in cols]),
+            delimiter=",", header=",".join(cols), comments="", fmt="%.17g",
+        )
+
+
 def input_table(sc, dt, fmu):
     """The scenario's inputs as an fmpy input signal: piecewise constant,
     each change a pair of rows at the same time (a discontinuity, so fmpy

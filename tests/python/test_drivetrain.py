@@ -8,8 +8,6 @@ stiction on a grade, the output derivatives. (The FMI contract tests of
 test_fmi_calls, test_robustness, test_model_exchange and
 test_model_description run for it too.)"""
 
-import os
-import pathlib
 import re
 
 import numpy as np
@@ -38,15 +36,7 @@ def run(name):
     for the second importer, tests/fmi_import, which must agree)."""
     if name not in _cs:
         _cs[name] = harness.simulate(harness.drivetrain_scenario(name), OUTPUTS)
-        traces = os.environ.get("DHT_TRACES")
-        if traces:
-            res = _cs[name]
-            cols = ["time"] + OUTPUTS
-            np.savetxt(
-                pathlib.Path(traces) / f"fmpy_drivetrain_{name}.csv",
-                np.column_stack([res[c] for c in cols]),
-                delimiter=",", header=",".join(cols), comments="", fmt="%.17g",
-            )
+        harness.save_trace(_cs[name], OUTPUTS, f"fmpy_drivetrain_{name}")
     return _cs[name]
 
 

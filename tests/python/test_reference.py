@@ -1,8 +1,6 @@
 """The packaged FMU, driven by fmpy, against the independent scipy reference
 (tests/reference/reference.py, Radau at rtol 1e-10 with located events)."""
 
-import os
-import pathlib
 
 import numpy as np
 import pytest
@@ -24,16 +22,7 @@ _results = {}
 def run(name):
     if name not in _results:
         _results[name] = harness.simulate(harness.scenario(name), OUTPUTS)
-        traces = os.environ.get("DHT_TRACES")
-        if traces:
-            # For the second importer (tests/fmi_import), which must agree with fmpy.
-            res = _results[name]
-            cols = ["time"] + OUTPUTS
-            np.savetxt(
-                pathlib.Path(traces) / f"fmpy_{name}.csv",
-                np.column_stack([res[c] for c in cols]),
-                delimiter=",", header=",".join(cols), comments="", fmt="%.17g",
-            )
+        harness.save_trace(_results[name], OUTPUTS, f"fmpy_{name}")
     return _results[name]
 
 
