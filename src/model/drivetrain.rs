@@ -400,10 +400,9 @@ impl Drivetrain {
         &self,
         t: f64,
         x: &Vector<NX>,
-        q: &Vector<NQ>,
+        _q: &Vector<NQ>,
         v: u32,
     ) -> Option<([f64; NS], [f64; NU])> {
-        let _ = q;
         let (mut gx, mut gu) = ([0.0; NS], [0.0; NU]);
         let (gt, gtm) = self.torque_partials();
         let moving = !self.modes.wheels.stuck();
@@ -642,13 +641,6 @@ impl Physics<NX, NQ, NE> for Drivetrain {
             }
         )
     }
-    fn for_model_exchange(&mut self) {}
-    fn extra_states(&self) -> &[f64] {
-        &[]
-    }
-    fn set_extra_states(&mut self, _v: &[f64]) {}
-    fn extra_derivatives(&self, _t: f64, _out: &mut [f64]) {}
-
     fn gradient(
         &self,
         t: f64,

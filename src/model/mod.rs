@@ -98,11 +98,17 @@ pub trait Physics<const N: usize, const Q: usize, const E: usize>:
     fn describe_mode(mode: &Self::Mode) -> String;
 
     /// Model Exchange: make hidden lags that a continuous input drives into
-    /// states of the importer's.
-    fn for_model_exchange(&mut self);
-    fn extra_states(&self) -> &[f64];
-    fn set_extra_states(&mut self, v: &[f64]);
-    fn extra_derivatives(&self, t: f64, out: &mut [f64]);
+    /// states of the importer's. (By default a model has none: the four
+    /// below then do nothing.)
+    fn for_model_exchange(&mut self) {}
+    /// The importer's states beyond x and the energies.
+    fn extra_states(&self) -> &[f64] {
+        &[]
+    }
+    /// Takes the importer's extra states (as many as `extra_states` has).
+    fn set_extra_states(&mut self, _v: &[f64]) {}
+    /// The extra states' derivatives at time t.
+    fn extra_derivatives(&self, _t: f64, _out: &mut [f64]) {}
     /// The gradient of `unknown` by the importer's states (into `gx`) and
     /// by `REAL_INPUTS` (into `gu`); false if it is not one.
     #[allow(clippy::too_many_arguments)]
