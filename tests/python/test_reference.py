@@ -1,7 +1,6 @@
 """The packaged FMU, driven by fmpy, against the independent scipy reference
 (tests/reference/reference.py, Radau at rtol 1e-10 with located events)."""
 
-
 import numpy as np
 import pytest
 
