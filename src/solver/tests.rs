@@ -372,3 +372,274 @@ fn validate_refuses_a_peaks_mark_that_is_not_finite() {
     bad.peaks.mark_x[0] = f64::NAN;
     assert!(bad.validate().is_err(), "a NaN would break the round trip");
 }
+
+/// x' = -lam (x - g) + x^2 - g^2 + g', g = 1 + sin t: nonlinear,
+/// non-autonomous (the d_i terms take part), x = g from x(0) = 1 for any
+/// lam (stiff at 1e6); q' = x^2 + t x.
+struct Prothero {
+    lam: f64,
+}
+
+/// The exact (x, q) of `Prothero` from x(0) = 1, q(0) = 0.
+fn pr_exact(t: f64) -> (f64, f64) {
+    let (s, c) = t.sin_cos();
+    let q = 1.5 * t - (2.0 * t).sin() / 4.0 + 2.0 * (1.0 - c) + 0.5 * t * t + s - t * c;
+    (1.0 + s, q)
+}
+
+impl HybridSystem<1, 1, 0> for Prothero {
+    type Mode = ();
+    fn mode(&self) {}
+    fn rhs(&self, t: f64, x: &Vector<1>) -> (Vector<1>, Vector<1>) {
+        let (g, y) = (1.0 + t.sin(), x[0]);
+        let f = -self.lam * (y - g) + y * y - g * g + t.cos();
+        (Vector1::new(f), Vector1::new(y * y + t * y))
+    }
+    fn jacobian(&self, t: f64, x: &Vector<1>) -> Jacobian<1, 1> {
+        let (g, dg) = (1.0 + t.sin(), t.cos());
+        Jacobian {
+            fx_x: SMatrix::<f64, 1, 1>::new(-self.lam + 2.0 * x[0]),
+            fq_x: SMatrix::<f64, 1, 1>::new(2.0 * x[0] + t),
+            fx_t: Vector1::new((self.lam - 2.0 * g) * dg - t.sin()),
+            fq_t: Vector1::new(x[0]),
+        }
+    }
+    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
+        Vector::<0>::zeros()
+    }
+    fn watch(&self) -> [Watch; 0] {
+        []
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+}
+
+/// One step of size h from the exact state at t = 0.3: the errors of the
+/// solution, of the embedded solution (x1 - k8), of the estimate k8 itself
+/// and the largest of the continuous output inside the step.
+fn local_errors(sys: &Prothero, h: f64) -> [f64; 4] {
+    let (t0, x0) = (0.3, Vector1::new(pr_exact(0.3).0));
+    let jac = sys.jacobian_x(t0, &x0);
+    let r = rodas5p::step(sys, t0, &x0, h, &sys.rhs_x(t0, &x0), &jac);
+    let x1 = pr_exact(t0 + h).0;
+    let dense = [0.2, 0.4, 0.5, 0.7, 0.9]
+        .map(|s| (r.dense.x_at(&x0, &r.x, s)[0] - pr_exact(t0 + s * h).0).abs());
+    let embedded = r.x[0] - r.err_x[0] - x1;
+    let dense = dense.into_iter().fold(0.0, f64::max);
+    [(r.x[0] - x1).abs(), embedded.abs(), r.err_x[0].abs(), dense]
+}
+
+/// n steps of 2/n through the integrator (a tolerance no step fails, the
+/// step size set before each): the errors at the end of the state and the
+/// quadrature, and the largest of both from `sample` inside the steps.
+fn fixed_step_errors(lam: f64, n: usize) -> [f64; 4] {
+    let (mut sys, h) = (Prothero { lam }, 2.0 / n as f64);
+    let mut integ = Integrator::new(
+        1.0,
+        Vector1::new(1e3),
+        0.0,
+        Vector1::new(1.0),
+        Vector1::zeros(),
+        (),
+    );
+    let (mut dx, mut dq) = (0.0f64, 0.0f64);
+    for _ in 0..n {
+        integ.h = h;
+        let target = integ.t + h;
+        integ.advance_to(&mut sys, target, |_, _| {}).unwrap();
+        assert_eq!(integ.t, target, "one step of the size asked for");
+        for s in [0.2, 0.5, 0.9] {
+            let t = integ.t_a + s * h;
+            let (smp, (xe, qe)) = (integ.sample(t), pr_exact(t));
+            dx = dx.max((smp.x[0] - xe).abs());
+            dq = dq.max((smp.q[0] - qe).abs());
+        }
+    }
+    assert_eq!((integ.stats.steps, integ.stats.rejected), (n as u64, 0));
+    let (xe, qe) = pr_exact(integ.t);
+    [(integ.x[0] - xe).abs(), (integ.q[0] - qe).abs(), dx, dq]
+}
+
+/// log2 of successive error ratios as h halves, each within [lo, hi].
+fn assert_orders(what: &str, errs: &[[f64; 4]], lo: [f64; 4], hi: [f64; 4]) {
+    for w in errs.windows(2) {
+        for i in 0..4 {
+            let o = (w[0][i] / w[1][i]).log2();
+            assert!(
+                o >= lo[i] && o <= hi[i],
+                "{what}[{i}]: order {o:.2}, errors {errs:?}"
+            );
+        }
+    }
+}
+
+/// Not stiff (lam = 1): one step's error is h^6 (order 5), the embedded
+/// solution's and k8's h^5 (order 4), the continuous output's h^5
+/// (order 4); through the integrator the state, its samples and the
+/// Gauss-Lobatto quadratures along the continuous output all converge
+/// with order 5. Stiff (lam = 1e6): the step's error is lam^-1 h^3, the
+/// continuous output's h^4 whatever lam, the defect control's concern.
+#[test]
+fn the_method_its_estimate_continuous_output_and_quadrature_have_their_orders() {
+    let local = |lam, k| local_errors(&Prothero { lam }, 0.1 / 2f64.powi(k));
+    let errs: Vec<_> = (0..4).map(|k| local(1.0, k)).collect();
+    assert_orders("local", &errs, [5.7, 4.7, 4.6, 4.7], [6.6, 5.3, 5.3, 5.3]);
+    let errs: Vec<_> = (0..5).map(|k| fixed_step_errors(1.0, 10 << k)).collect();
+    assert_orders("global", &errs, [4.8; 4], [5.6; 4]);
+    let errs: Vec<_> = (0..4).map(|k| local(1e6, k)).collect();
+    assert!(errs[0][0] < 1e-11 && errs[0][2] < 1e-10, "{:?}", errs[0]);
+    assert_orders("stiff", &errs, [2.8, 2.8, 2.8, 3.8], [3.5, 3.5, 3.5, 4.4]);
+}
+
+/// p'' = -p from p = 1, an event at every zero of p (the mode flips, the
+/// states' right-hand side does not change); q0' = p^2, and q1' = 1 in
+/// mode `up`, 3 in the other: a step's quadrature counted twice at an
+/// event, or in the wrong mode, shows in q1.
+struct Flip {
+    up: bool,
+}
+
+impl HybridSystem<2, 2, 1> for Flip {
+    type Mode = bool;
+    fn mode(&self) -> bool {
+        self.up
+    }
+    fn rhs(&self, _t: f64, x: &Vector<2>) -> (Vector<2>, Vector<2>) {
+        let rate = if self.up { 1.0 } else { 3.0 };
+        (Vector2::new(x[1], -x[0]), Vector2::new(x[0] * x[0], rate))
+    }
+    fn jacobian(&self, _t: f64, x: &Vector<2>) -> Jacobian<2, 2> {
+        Jacobian {
+            fx_x: Matrix2::new(0.0, 1.0, -1.0, 0.0),
+            fq_x: Matrix2::new(2.0 * x[0], 0.0, 0.0, 0.0),
+            fx_t: Vector2::zeros(),
+            fq_t: Vector2::zeros(),
+        }
+    }
+    fn indicators(&self, _t: f64, x: &Vector<2>) -> Vector<1> {
+        Vector1::new(x[0])
+    }
+    fn watch(&self) -> [Watch; 1] {
+        [if self.up {
+            Watch::Falling
+        } else {
+            Watch::Rising
+        }]
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<2>) {
+        self.up = !self.up;
+    }
+}
+
+/// Events at the zeros of cos t, each in the step that holds it, the
+/// quadratures across them exact to the event times' error; also when the
+/// first attempt (5 s, over the first zero) is rejected.
+#[test]
+fn events_at_every_zero_and_quadratures_across_them() {
+    use std::f64::consts::PI;
+    for (rtol, h0) in [(1e-6, 0.0), (1e-9, 0.0), (1e-8, 5.0)] {
+        let mut sys = Flip { up: true };
+        let mut integ = Integrator::new(
+            rtol,
+            Vector2::repeat(rtol),
+            0.0,
+            Vector2::new(1.0, 0.0),
+            Vector2::zeros(),
+            true,
+        );
+        integ.h = h0;
+        let (mut events, mut worst) = (Vec::new(), 0.0f64);
+        for k in 1..=100 {
+            let t = k as f64 * 0.1;
+            integ
+                .advance_to(&mut sys, t, |k, te| events.push((k, te)))
+                .unwrap();
+            let s = integ.sample(t);
+            let q0 = t / 2.0 + (2.0 * t).sin() / 4.0;
+            worst = worst.max((s.q[0] - q0).abs()).max((s.x[0] - t.cos()).abs());
+        }
+        let zeros = [0.5, 1.5, 2.5].map(|k| k * PI);
+        assert_eq!(events.len(), 3, "rtol {rtol}: {events:?}");
+        for ((k, te), z) in events.iter().zip(zeros) {
+            assert!(
+                *k == 0 && (te - z).abs() < 10.0 * rtol,
+                "rtol {rtol}: {te} for {z}"
+            );
+        }
+        // Up on [0, pi/2] and [3 pi/2, 5 pi/2], at rate 3 the rest of [0, 10].
+        let up = zeros[0] + zeros[2] - zeros[1];
+        let q1 = integ.sample(10.0).q[1];
+        assert!(
+            (q1 - (up + 3.0 * (10.0 - up))).abs() < 10.0 * rtol,
+            "rtol {rtol}: q1 {q1}"
+        );
+        assert!(worst < 20.0 * rtol, "rtol {rtol}: {worst:e}");
+        assert!(h0 == 0.0 || integ.stats.rejected > 0, "{:?}", integ.stats);
+    }
+}
+
+/// x' = 1 and the indicators x - 0.6, x - 0.3 (each fires once, rising),
+/// q' = 1 plus 1 for each passed.
+struct Thresholds {
+    passed: [bool; 2],
+}
+
+impl HybridSystem<1, 1, 2> for Thresholds {
+    type Mode = [bool; 2];
+    fn mode(&self) -> [bool; 2] {
+        self.passed
+    }
+    fn rhs(&self, _t: f64, _x: &Vector<1>) -> (Vector<1>, Vector<1>) {
+        let rate = 1.0 + self.passed.iter().filter(|&&p| p).count() as f64;
+        (Vector1::new(1.0), Vector1::new(rate))
+    }
+    fn jacobian(&self, _t: f64, _x: &Vector<1>) -> Jacobian<1, 1> {
+        let zero = SMatrix::<f64, 1, 1>::zeros();
+        let (fx_t, fq_t) = (Vector1::zeros(), Vector1::zeros());
+        Jacobian {
+            fx_x: zero,
+            fq_x: zero,
+            fx_t,
+            fq_t,
+        }
+    }
+    fn indicators(&self, _t: f64, x: &Vector<1>) -> Vector<2> {
+        Vector2::new(x[0] - 0.6, x[0] - 0.3)
+    }
+    fn watch(&self) -> [Watch; 2] {
+        self.passed
+            .map(|p| if p { Watch::Falling } else { Watch::Rising })
+    }
+    fn switch(&mut self, k: usize, _t: f64, _x: &mut Vector<1>) {
+        self.passed[k] = !self.passed[k];
+    }
+}
+
+/// One step over both crossings: the earlier is taken first.
+#[test]
+fn the_earliest_of_two_crossings_in_one_step_comes_first() {
+    let mut sys = Thresholds { passed: [false; 2] };
+    let mut integ = Integrator::new(
+        1e-6,
+        Vector1::new(1e-6),
+        0.0,
+        Vector1::zeros(),
+        Vector1::zeros(),
+        [false; 2],
+    );
+    integ.h = 1.0;
+    let mut events = Vec::new();
+    integ
+        .advance_to(&mut sys, 1.0, |k, te| events.push((k, te)))
+        .unwrap();
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert!(
+        events[0].0 == 1 && (events[0].1 - 0.3).abs() < 1e-12,
+        "{events:?}"
+    );
+    assert!(
+        events[1].0 == 0 && (events[1].1 - 0.6).abs() < 1e-12,
+        "{events:?}"
+    );
+    let q = integ.sample(1.0).q[0];
+    assert!((q - (0.3 + 2.0 * 0.3 + 3.0 * 0.4)).abs() < 1e-12, "{q}");
+}
