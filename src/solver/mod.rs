@@ -200,8 +200,11 @@ pub struct Integrator<const N: usize, const Q: usize, Mo> {
 /// The largest value of each tracked state over [mark, now] of the
 /// continuous solution: from the steps kept since the mark (`run`), and
 /// from the part of the last step after the mark, whose interior maxima
-/// (`step_max` at `step_max_s`, -inf where there is none) were located
-/// when it was kept, where its slope turns from rising to falling.
+/// (`step_max[k]` at `step_max_s[k]`, in time order, -inf where there is
+/// none) were located when it was kept, where its slope turns from rising
+/// to falling. A step's continuous output is a quartic, so it has at most
+/// two, and each is kept: the part of the step a peak is asked for may
+/// hold the smaller one only.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Peaks<const N: usize> {
     pub mark: f64,
@@ -210,8 +213,8 @@ pub struct Peaks<const N: usize> {
     pub mark_x: Vector<N>,
     pub mark_x_at: f64,
     pub run: Vector<N>,
-    pub step_max: Vector<N>,
-    pub step_max_s: Vector<N>,
+    pub step_max: [Vector<N>; 2],
+    pub step_max_s: [Vector<N>; 2],
 }
 
 impl<const N: usize> Peaks<N> {
@@ -221,8 +224,8 @@ impl<const N: usize> Peaks<N> {
             mark_x: x,
             mark_x_at: t,
             run: Vector::<N>::from_element(f64::NEG_INFINITY),
-            step_max: Vector::<N>::from_element(f64::NEG_INFINITY),
-            step_max_s: Vector::<N>::zeros(),
+            step_max: [Vector::<N>::from_element(f64::NEG_INFINITY); 2],
+            step_max_s: [Vector::<N>::zeros(); 2],
         }
     }
 }
@@ -381,8 +384,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             && p.mark_x_at.is_finite()
             && p.mark_x.iter().all(|c| c.is_finite())
             && no_nan(&p.run)
-            && no_nan(&p.step_max)
-            && p.step_max_s.iter().all(|s| (0.0..=1.0).contains(s)))
+            && p.step_max.iter().all(no_nan)
+            && p.step_max_s.iter().flatten().all(|s| (0.0..=1.0).contains(s)))
         {
             return Err("peaks".into());
         }
@@ -830,9 +833,11 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             if !fresh {
                 v = v.max(self.peaks.run[c]);
             }
-            let s = self.peaks.step_max_s[c];
-            if s > s_from && s < s_t {
-                v = v.max(self.peaks.step_max[c]);
+            for k in 0..2 {
+                let s = self.peaks.step_max_s[k][c];
+                if s > s_from && s < s_t {
+                    v = v.max(self.peaks.step_max[k][c]);
+                }
             }
             m[c] = v;
         }
@@ -881,8 +886,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             if !fresh {
                 m = m.max(self.peaks.run[c]);
             }
-            if self.peaks.step_max_s[c] > s_from {
-                m = m.max(self.peaks.step_max[c]);
+            for k in 0..2 {
+                if self.peaks.step_max_s[k][c] > s_from {
+                    m = m.max(self.peaks.step_max[k][c]);
+                }
             }
             self.peaks.run[c] = m;
         }
@@ -903,21 +910,23 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         let a = &self.trial;
         let slopes = [f0x, &a.fx_nodes[0], &a.fx_nodes[1], &a.fx_nodes[2], &a.f1x];
         for c in (0..N).filter(|&c| S::TRACK_MAXIMA[c]) {
-            self.peaks.step_max[c] = f64::NEG_INFINITY;
+            self.peaks.step_max[0][c] = f64::NEG_INFINITY;
+            self.peaks.step_max[1][c] = f64::NEG_INFINITY;
             // Bit j: rising at AT[j]; a maximum lies after each rising
             // point followed by one that is not (usually none: no branch
-            // per pair).
+            // per pair). Of five points at most two such pairs, in time
+            // order.
             let rising = (0..5).fold(0u32, |m, j| m | (u32::from(slopes[j][c] > 0.0) << j));
             let mut turns = rising & !(rising >> 1) & 0b1111;
+            let mut k = 0;
             while turns != 0 {
                 let j = turns.trailing_zeros() as usize;
                 turns &= turns - 1;
                 let p = self.dense.monomial(self.x_a[c], self.x_b[c], c);
                 let (s, v) = rodas5p::maximum_of(&p, AT[j], AT[j + 1]);
-                if v > self.peaks.step_max[c] {
-                    self.peaks.step_max[c] = v;
-                    self.peaks.step_max_s[c] = s;
-                }
+                self.peaks.step_max[k][c] = v;
+                self.peaks.step_max_s[k][c] = s;
+                k += 1;
             }
         }
     }

@@ -643,3 +643,90 @@ fn the_earliest_of_two_crossings_in_one_step_comes_first() {
     let q = integ.sample(1.0).q[0];
     assert!((q - (0.3 + 2.0 * 0.3 + 3.0 * 0.4)).abs() < 1e-12, "{q}");
 }
+
+/// x = -(u^2 - 1)^2 + u / 10 with u = t - 1.5, tracked for its maxima:
+/// over [0, 3] its continuous output (exact: x is a quartic) has two,
+/// near u = -1 (-0.1) and u = 1 (+0.1).
+struct TwoHumps;
+
+impl HybridSystem<1, 0, 0> for TwoHumps {
+    type Mode = ();
+    const TRACK_MAXIMA: [bool; 1] = [true];
+    fn mode(&self) {}
+    fn rhs(&self, t: f64, _x: &Vector<1>) -> (Vector<1>, Vector<0>) {
+        let u = t - 1.5;
+        (
+            Vector1::new(-4.0 * u * (u * u - 1.0) + 0.1),
+            Vector::<0>::zeros(),
+        )
+    }
+    fn jacobian(&self, t: f64, _x: &Vector<1>) -> Jacobian<1, 0> {
+        let u = t - 1.5;
+        Jacobian {
+            fx_x: SMatrix::<f64, 1, 1>::zeros(),
+            fq_x: SMatrix::<f64, 0, 1>::zeros(),
+            fx_t: Vector1::new(4.0 - 12.0 * u * u),
+            fq_t: Vector::<0>::zeros(),
+        }
+    }
+    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
+        Vector::<0>::zeros()
+    }
+    fn watch(&self) -> [Watch; 0] {
+        []
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+}
+
+/// One step over both humps: the peak over part of it is the hump inside
+/// that part, whichever hump is the larger, and also after a mark between them.
+#[test]
+fn each_of_two_maxima_in_one_step_counts_for_its_own_part_of_it() {
+    let exact = |t: f64| {
+        let u: f64 = t - 1.5;
+        -(u * u - 1.0).powi(2) + u / 10.0
+    };
+    // The humps' tops, where x' = 0 (Newton from u = -1 and u = 1).
+    let top = |mut u: f64| {
+        for _ in 0..20 {
+            u -= (-4.0 * u * (u * u - 1.0) + 0.1) / (4.0 - 12.0 * u * u);
+        }
+        exact(u + 1.5)
+    };
+    let (low, high) = (top(-1.0), top(1.0));
+    let mut integ = Integrator::new(
+        1.0,
+        Vector1::new(1e3),
+        0.0,
+        Vector1::new(exact(0.0)),
+        Vector::<0>::zeros(),
+        (),
+    );
+    integ.h = 3.0;
+    integ.advance_to(&mut TwoHumps, 3.0, |_, _| {}).unwrap();
+    assert_eq!(integ.stats.steps, 1, "{:?}", integ.stats);
+    let peak =
+        |integ: &Integrator<1, 0, ()>, t: f64| integ.peaks::<TwoHumps, 0>(t, &integ.sample(t).x)[0];
+    // [0, 1.5] holds the lower hump only, [0, 3] both.
+    assert!(
+        (peak(&integ, 1.5) - low).abs() < 1e-9,
+        "{} for {low}",
+        peak(&integ, 1.5)
+    );
+    assert!(
+        (peak(&integ, 3.0) - high).abs() < 1e-9,
+        "{} for {high}",
+        peak(&integ, 3.0)
+    );
+    // From a mark between them on, the upper one only; and from before the
+    // lower one to between them, the lower one, as the larger lies beyond.
+    integ.mark_peaks(1.5, None);
+    assert!((peak(&integ, 3.0) - high).abs() < 1e-9);
+    assert!((peak(&integ, 2.0) - exact(2.0)).abs() < 1e-9);
+    integ.mark_peaks(0.3, None);
+    assert!(
+        (peak(&integ, 1.2) - low).abs() < 1e-9,
+        "{} for {low}",
+        peak(&integ, 1.2)
+    );
+}
