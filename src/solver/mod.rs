@@ -1,7 +1,9 @@
 //! A generic integrator for stiff hybrid systems: an embedded Rosenbrock
 //! method of order 5(4) (Steinebach's Rodas5P) with step size control, a
-//! fourth-order continuous output whose defect is controlled too, and
-//! located state events.
+//! fourth-order continuous output whose defect is controlled too (fourth
+//! order for the slow components; on stiff ones it drops to third, which
+//! the defect control makes up for in step count), and located state
+//! events.
 //!
 //! The solver knows nothing of the physics. A system has `N` implicit states
 //! `x`, `Q` quadratures `q` (components whose derivative depends on `t` and
@@ -385,7 +387,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             && p.mark_x.iter().all(|c| c.is_finite())
             && no_nan(&p.run)
             && p.step_max.iter().all(no_nan)
-            && p.step_max_s.iter().flatten().all(|s| (0.0..=1.0).contains(s)))
+            && p.step_max_s
+                .iter()
+                .flatten()
+                .all(|s| (0.0..=1.0).contains(s)))
         {
             return Err("peaks".into());
         }

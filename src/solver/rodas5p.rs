@@ -2,7 +2,8 @@
 //! method Rodas5P and numerical benchmarks within the Julia Differential
 //! Equations package", BIT 63, 2023): eight stages, one inversion of
 //! the N x N iteration matrix, order 5 with an embedded order-4 error
-//! estimate, and a fourth-order continuous output. Stiffly accurate and
+//! estimate, and a fourth-order continuous output (third order on stiff
+//! components, as the order test in solver/tests.rs measures). Stiffly accurate and
 //! L-stable like Hairer and Wanner's RODAS4, which it replaced here, so the
 //! fast orifice modes are damped, not rung; one order higher, so the
 //! paper's start-up at tolerance 1e-6 took half RODAS4's steps (116 against
