@@ -16,7 +16,7 @@ LEVEL = 0.90
 PAIRS = (("a", "c"), ("b", "c"), ("a", "e"), ("b", "e"), ("c", "e"))
 HEADLINE = (("a", "c"), ("b", "c"))
 QUANTITIES = (("E_electric", "electric energy from the wire"),
-              ("E_hydraulic", "hydraulic energy of the pumps"))
+              ("E_hydraulic", "hydraulic energy into the pump line"))
 
 
 def by_draw(metrics, tag="mc"):

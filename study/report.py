@@ -499,9 +499,13 @@ def answer_q3(M, sweep):
         sw = ""
         if m["valve_toggles"]:
             rate = m["valve_toggles"] / m["duration"] * 3600
-            sw = (f"; {m['valve_toggles']} on/off valve toggles in {m['duration']:g} s, {rate:.0f} an hour, so a "
-                  f"valve rated {VALVE_LIFE:.0e} switchings lasts about {VALVE_LIFE / rate * 4:.0f} hours if the "
-                  f"toggles were spread evenly over the four valves")
+            each = m["valve_toggles_each"]
+            busiest = int(np.argmax(each))
+            worst = each[busiest] / m["duration"] * 3600
+            sw = (f"; {m['valve_toggles']} on/off valve toggles in {m['duration']:g} s, {rate:.0f} an hour "
+                  f"({', '.join(str(n) for n in each)} for pumps 1 to 4), so pump {busiest + 1}'s valve, rated "
+                  f"{VALVE_LIFE:.0e} switchings (each toggle counted as one), lasts about "
+                  f"{VALVE_LIFE / worst:.0f} hours of this cycle")
         start = ""
         if m["peak_pump_pressure_kind"] == "stop" and m["peak_pump_pressure_time"] < 1.0:
             start = (" (the start: flow against the closed distribution valve before the lagging relief valve "
@@ -584,8 +588,9 @@ def answer_q2(M, sweep, mc):
                  "the inverter included): " + "; ".join(f"{m['label']} {_pct(m['wire_efficiency'])}{band(s)}"
                                                         for s, m in M.items()) + ".")
     lines.append("")
-    lines.append("From the pumps' hydraulic output to the load (E_load / E_hydraulic; for (e) E_hydraulic includes "
-                 "the bypassed flow's power): " + "; ".join(f"{NAMES.get(s, s)} {_pct(m['efficiency'])}"
+    lines.append("From the pumps' hydraulic output into the pump line to the load (E_load / E_hydraulic; for (e) "
+                 "E_hydraulic includes the bypassed flow's power, for (a) and (b) it leaves out the idling pumps' "
+                 "flow through their unloading valves): " + "; ".join(f"{NAMES.get(s, s)} {_pct(m['efficiency'])}"
                                                             for s, m in M.items()) + ".")
     digital = [s for s in ("a", "b") if s in M]
     best = max(digital, key=lambda s: M[s]["wire_efficiency"]) if digital else None
@@ -700,6 +705,23 @@ def headline_table(diffs, pairs=analysis.HEADLINE):
             if s:
                 rows.append(f"| {q} ({x}) − ({y}): {lab} | " + _diff_cells(s) + " |")
     return "\n".join(rows)
+
+
+def unloading_note(M):
+    """What E_hydraulic leaves out for the digital pump: the flow its idling
+    pumps circulate through their unloading valves, whose throttling is in
+    E_idle (a pump-shaft loss), on the basis that would count it."""
+    parts = [(s, M[s]["E_unloading"]) for s in ("a", "b") if s in M and "E_unloading" in M[s]]
+    if not parts or "c" not in M:
+        return ""
+    c = M["c"]["E_hydraulic"]
+    return (
+        "E_hydraulic counts what enters the pump line ((e)'s bypass, which leaves from it, included). The flow the "
+        "digital pump's idling pumps circulate to tank through their unloading valves never enters it: its "
+        "throttling, " + _join(f"{e * KJ:.1f} kJ in ({s})" for s, e in parts) + " (nominal, rebuilt exactly "
+        "from the commands, `runner.idling`), is part of E_idle, a pump-shaft loss, and so is in E_electric. "
+        "Counted as the pumps' hydraulic output instead, it would make the nominal E_hydraulic difference against "
+        "(c) " + _join(f"{(M[s]['E_hydraulic'] + e - c) * KJ:+.1f} kJ for ({s})" for s, e in parts) + ".\n")
 
 
 def headline(M, P, mc):
@@ -961,9 +983,11 @@ def left_out(M, series, alternatives=None):
                   f"returns to the inverter's DC link; what its capacitor cannot hold a braking resistor burns, so "
                   f"up to that much is lost (an upper bound: small swings are buffered and recovered), against "
                   f"(b)'s {gap * KJ:+.1f} kJ difference from (c).")
-        churn = (f" (b)'s shaft turned at {100 * mean_n:.0f} % of 50 Hz on average, so a loss growing with the "
-                 f"square of speed would be about {100 * mean_n ** 2:.0f} % as large in (b) as in the strategies "
-                 "at 50 Hz")
+        # the loss power of a torque growing with n^2 grows with n^3: its mean, not the mean speed's cube
+        mean_cube = float(np.mean((w / controllers.W_50HZ) ** 3))
+        churn = (f" (b)'s shaft turned at {100 * mean_n:.0f} % of 50 Hz on average, so a churning torque growing "
+                 f"with the square of speed, whose power grows with its cube, would cost about "
+                 f"{100 * mean_cube:.0f} % as much energy in (b) as in the strategies at 50 Hz")
     else:
         churn = ""
     lines.append(
@@ -1065,12 +1089,17 @@ def write(path, M, sweep, figures, context, paper=None, mc=None, md_vars=None, s
         "",
         "## The answer, with its uncertainty",
         "",
-        "The electric energy from the wire (E_electric) and the pumps' hydraulic energy (E_hydraulic) of the digital "
-        "pump, (a) at 50 Hz and (b) on the inverter, against the variable-displacement pump (c); positive: the "
-        "digital pump takes more. Nominal: the FMUs' default coefficients; intervals: the Monte Carlo over the loss "
-        "coefficients (below).",
+        "The electric energy from the wire (E_electric) and the hydraulic energy the pumps deliver into the pump "
+        "line (E_hydraulic) of the digital pump, (a) at 50 Hz and (b) on the inverter, against the "
+        "variable-displacement pump (c); positive: the digital pump takes more. Nominal: the FMUs' default "
+        "coefficients; intervals: the Monte Carlo over the loss coefficients (below). The intervals are the "
+        "spread over ranges drawn around the defaults, most of them assumed (see the Monte Carlo's table), not a "
+        "confidence in the real machine: \"What the answer rests on\" below shows how far the defaults' own "
+        "relations move them. (a) is compared on energy although it misses the assumed speed requirement on holds "
+        "and on the creep (Q1).",
         "",
         headline(M, P, mc) if mc else "(no Monte Carlo)",
+        unloading_note(M),
     ]
     if alternatives:
         out += ["### What the answer rests on", "", alternatives_section(alternatives), ""]

@@ -223,6 +223,7 @@ def run(case, fmus=None, keep_series=True):
     m.update(parameters)
     if ctrl.fmu == "digital":
         m["switching_throttle_bound"] = switching_throttle_bound(series, values, code_prev)
+        m["E_unloading"] = idling(series, values, code_prev)[1]
     if case.sample is not None:
         m["sample"] = case.sample
     m["wall_time"] = time.perf_counter() - wall0
@@ -232,11 +233,12 @@ def run(case, fmus=None, keep_series=True):
 
 def switching_throttle_bound(s, p, code0=0):
     """An upper bound (J) on what the on/off valves' switchings would cost
-    if they throttled (docs/model.md §13 leaves it out): over one time
-    constant T_v a switching pump diverts q_i w_p T_v of oil to tank (its
-    lag's integral of 1 - y_i) at no more than the pump line's pressure, so
-    each toggle costs at most p_p q_i w_p T_v, at the pressure and speed of
-    the step it is commanded in."""
+    if they throttled (docs/model.md §13 leaves it out): while a valve
+    moves, the flow q_i w_p T_v is in transit between the pump line and tank
+    (the integral of 1 - y_i switching on, of y_i switching off), and a
+    valve throttles it from no more than the pump line's pressure, so each
+    toggle costs at most p_p q_i w_p T_v, at the pressure and speed of the
+    step it is commanded in."""
     q = [float(p[f"pump{i + 1}_displacement"]) for i in range(4)]
     tv = float(p["switching_time_constant"])
     codes = np.concatenate([[code0], s["code"]]).astype(np.int64)
@@ -246,6 +248,48 @@ def switching_throttle_bound(s, p, code0=0):
         disp = sum(q[i] for i in range(4) if flipped >> i & 1)
         total += max(float(s["pump_pressure"][k]), 0.0) * disp * float(s["pump_speed"][k]) * tv
     return total
+
+
+def idling(s, p, code0=0):
+    """The idling pumps' energy (J), rebuilt from the commands of a digital
+    run: ``(E_idle, E_unloading)``, E_idle as the FMU integrates it
+    (docs/model.md §9.3) and E_unloading its first term, the unloading
+    valves' throttling Q_u dp_u. E_idle is a pump-shaft loss, so the flow
+    the idling pumps circulate is in no E_hydraulic; the report needs its
+    throttling on its own, which the FMU does not output.
+
+    Per communication step the code and the pump speed are held, so each
+    valve's 1 - y_i relaxes exponentially (time constant T_v) towards its
+    command, and the integrals of (1 - y_i) and (1 - y_i)^3 over the step
+    are closed forms. Both are 0 without the pump loss model."""
+    if not p.get("pump_losses"):
+        return 0.0, 0.0
+    q = [float(p[f"pump{i + 1}_displacement"]) for i in range(4)]
+    tv = float(p["switching_time_constant"])
+    unload = float(p["unloading_valve_pressure_drop"]) / float(p["unloading_valve_rated_flow"]) ** 2
+    coulomb = float(p["gear_pump_coulomb"])
+    drag = float(p["gear_pump_viscous"]) * float(p["oil_viscosity"])
+    pc = float(p["gear_pump_drag_pressure"])
+    t = s["time"]
+    # 1 - y_i at the start of each step; y_i(0) = s_i of the initial code
+    u = np.array([0.0 if code0 >> i & 1 else 1.0 for i in range(4)])
+    e_idle = e_unload = 0.0
+    for k in range(len(t) - 1):
+        h, w, code = float(t[k + 1] - t[k]), float(s["pump_speed"][k]), int(s["code"][k])
+        a = np.array([0.0 if code >> i & 1 else 1.0 for i in range(4)])
+        d = u - a if tv > 0 else np.zeros(4)
+
+        def lag(m):  # the integral of exp(-m tau / T_v) over the step
+            return tv / m * -math.expm1(-m * h / tv) if tv > 0 else 0.0
+
+        i1 = a * h + d * lag(1)
+        i3 = a ** 3 * h + 3 * a ** 2 * d * lag(1) + 3 * a * d ** 2 * lag(2) + d ** 3 * lag(3)
+        wq = w * np.array(q)
+        throttling = float(np.sum(wq * unload * wq ** 2 * i3))
+        e_unload += throttling
+        e_idle += throttling * (1 + coulomb) + float(np.sum(wq * (drag * w + pc) * i1))
+        u = a + d * (math.exp(-h / tv) if tv > 0 else 0.0)
+    return e_idle, e_unload
 
 
 def open_centre(s, ctrl, p, with_losses=True):
@@ -380,7 +424,10 @@ def metrics(s, case, ctrl, code0=0):
         m[f"peak_{name}_kind"] = str(s["kind"][max(k - 1, 0)])
         m[f"sampled_peak_{name}"] = float(np.max(s[name]))
     codes = np.concatenate([[code0], s["code"]])
-    m["valve_toggles"] = int(sum(bin(a ^ b).count("1") for a, b in zip(codes[:-1], codes[1:]) if a != b))
+    m["initial_code"] = int(code0)
+    flips = codes[:-1] ^ codes[1:]
+    m["valve_toggles_each"] = [int(np.count_nonzero(flips >> i & 1)) for i in range(4)]
+    m["valve_toggles"] = sum(m["valve_toggles_each"])
     m["code_changes"] = int(np.count_nonzero(np.diff(codes)))
     name = ctrl.continuous_name
     m["command_reversals"] = reversals(s["command"], REVERSAL_DEADBAND[name]) if name else 0

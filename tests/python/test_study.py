@@ -458,6 +458,24 @@ def test_peaks_come_from_the_peak_outputs(strategy):
         assert m[f"peak_{name}_time"] == pytest.approx(s["time"][k])
 
 
+@pytest.mark.parametrize("strategy", ["a", "b"])
+def test_idling_energy_rebuilt_from_the_commands_is_the_fmus(strategy):
+    # The report's unloading-valve throttling is the first term of E_idle,
+    # rebuilt from the held codes and speeds: the whole rebuilt E_idle must be
+    # the one the FMU integrated, with the valves' lags and without them.
+    for tv in (None, 0.0):
+        case = runner.Case(strategy, "short", parameters={} if tv is None else {"switching_time_constant": tv})
+        r = runner.run(case)
+        p = {k: v[2] for k, v in fmu_declarations().items()}
+        p.update(pump_losses=True, **case.parameters)
+        e_idle, e_unloading = runner.idling(r.series, p, r.metrics["initial_code"])
+        assert e_idle == pytest.approx(r.metrics["E_idle"], rel=1e-8)
+        assert e_unloading == r.metrics["E_unloading"]
+        # the throttling is a part of it, and grows with the flow idled
+        assert 0.1 * e_idle < e_unloading < e_idle
+    assert runner.idling(r.series, {**p, "pump_losses": False}) == (0.0, 0.0)
+
+
 @pytest.mark.skipif(not HAVE_VARIABLE, reason="fmu/HydrostaticTransmission.fmu not built yet")
 def test_open_centre_bypass_and_electric_motor():
     r = short_run("e")
