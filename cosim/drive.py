@@ -98,10 +98,14 @@ def errors(res, ref, step):
         for n in names:
             col = n if inst == "t" else f"drivetrain.{n}"
             x, r = res[f"{inst}.{n}"], ref[col]
+            # the grids are aligned by striding, so one must be a whole multiple of the other
+            ratio = step / 1e-3 if step >= 1e-3 else 1e-3 / step
+            if abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ValueError(f"a step of {step:g} s is neither a multiple nor a divisor of the reference's 1 ms")
             if step >= 1e-3:
-                r = r[::int(round(step / 1e-3))]
+                r = r[::int(round(ratio))]
             else:
-                x = x[::int(round(1e-3 / step))]
+                x = x[::int(round(ratio))]
             m = min(len(x), len(r))
             out[n] = float(np.max(np.abs(x[:m] - r[:m]))) / span(ref, col)
     return out
@@ -134,10 +138,10 @@ def convergence(steps, variants, tolerance=1e-8):
 
 def observed_order(rows, method, ex):
     """The slope of log(worst error) against log(step) over the steps where
-    the variant is stable and above the error floor of the FMUs' own
-    tolerance (1e-5 of range)."""
+    the variant is stable and its error above 1e-6 of range, clear of the
+    floor that the FMUs' own tolerance (1e-8) and the reference's set."""
     pts = [(r["step"], r["worst"]) for r in rows
-           if r["method"] == method and r["extrapolate"] == ex and r["failed"] is None and r["worst"] > 1e-5]
+           if r["method"] == method and r["extrapolate"] == ex and r["failed"] is None and r["worst"] > 1e-6]
     if len(pts) < 2:
         return None
     x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
@@ -159,8 +163,12 @@ def write_convergence(rows, out, tolerance):
              f"downhill, stop, restart) co-simulated by cosim.master (FMU tolerance {tolerance:g}), against "
              f"tests/reference/coupled_open_loop.csv (the transmission and the drivetrain as one ODE, "
              f"Radau at rtol 1e-10). Error: the largest deviation over the run of motor speed, the line "
-             f"pressures, the shaft torque, the vehicle speed and the shaft energy, as a fraction of each "
-             f"one's range; the worst of them is tabled. \"failed\": the run ended in fmi2Discard "
+             f"pressures, the shaft torque, the vehicle speed and the energies through the shaft (E_shaft, "
+             f"E_in), as a fraction of each one's range; the worst of them is tabled (here always "
+             f"{' or '.join(sorted({max(r['errors'], key=r['errors'].get) for r in rows if r['failed'] is None}))}"
+             f"). The observed order is the least-squares slope of log(error) against "
+             f"log(step) over the stable steps whose error is above 1e-6 of range, clear of the floor "
+             f"that the FMUs' tolerance and the reference's set. \"failed\": the run ended in fmi2Discard "
              f"(a coupling that blows up, which the FMUs refuse with the state kept).", "",
              f"Machine: {platform.processor() or platform.machine()}, {platform.system()}, "
              f"Python {platform.python_version()}; written by `cargo xtask drivetrain` "
