@@ -8,7 +8,7 @@
 
 use super::driveshaft::DriveShaft;
 use super::gearbox::Gearbox;
-use super::stiction::Motion;
+use super::stiction::{Motion, Stiction};
 use super::vehicle::{RoadEval, Vehicle, STICTION};
 use super::{Physics, Unknown};
 use crate::solver::{HybridSystem, Jacobian, StateJacobian, Vector, Watch};
@@ -226,6 +226,12 @@ impl Drivetrain {
             driving: k.gearbox.ratio * ts - road.grade,
             resisting: gear + road.rolling + road.brake,
         }
+    }
+
+    /// The wheels are free when nothing resists them: no mesh loss, no
+    /// rolling resistance, no brake.
+    fn free(&self, f: &Torques) -> bool {
+        f.resisting == 0.0 && self.k.gearbox.loss_per_torque == 0.0
     }
 
     fn state_rates(&self, f: &Torques) -> Vector<NX> {
@@ -516,9 +522,7 @@ impl HybridSystem<NX, NQ, NE> for Drivetrain {
     fn indicators(&self, t: f64, x: &Vector<NX>) -> Vector<NE> {
         let f = self.torques(t, x);
         let wheels = self.modes.wheels;
-        // The wheels are free when nothing resists them: no mesh loss, no
-        // rolling resistance, no brake.
-        let free = f.resisting == 0.0 && self.k.gearbox.loss_per_torque == 0.0;
+        let free = self.free(&f);
         let torque = if wheels.stuck() {
             // Not tracked while stuck: a constant on the allowed side of
             // the falling watch.
@@ -552,7 +556,7 @@ impl HybridSystem<NX, NQ, NE> for Drivetrain {
             EV_WHEELS => {
                 let f = self.torques(t, x);
                 let (wheels, rest) =
-                    STICTION.after_event(f.driving, f.resisting, x[WW], self.modes.wheels);
+                    STICTION.after_event(f.driving, f.resisting, self.modes.wheels);
                 if rest {
                     x[WW] = 0.0;
                 }
@@ -602,6 +606,11 @@ impl Physics<NX, NQ, NE> for Drivetrain {
     }
     fn set_mode(&mut self, mode: Modes) {
         self.modes = mode;
+    }
+    fn align_free_motion(&mut self, t: f64, x: &Vector<NX>) {
+        if self.free(&self.torques(t, x)) {
+            self.modes.wheels = Stiction::aligned(x[WW], self.modes.wheels);
+        }
     }
     fn refresh(&mut self) {
         Drivetrain::refresh(self)

@@ -71,6 +71,13 @@ pub trait Physics<const N: usize, const Q: usize, const E: usize>:
     /// `REAL_INPUTS` (in that order; all 0 for piecewise constant inputs).
     fn set_inputs(&mut self, t: f64, inputs: &Self::Inputs, rates: &[f64]);
     fn set_mode(&mut self, mode: Self::Mode);
+    /// Before new inputs take effect at t, with the state x there: a body
+    /// that moves freely (nothing resists it, so its direction mode acts
+    /// on nothing and its speed's zero crossings are not watched) takes
+    /// the direction it moves in, so that a resistance the new inputs
+    /// bring acts against its motion (docs/model.md §5). Nothing else
+    /// changes. (By default a model has no such body.)
+    fn align_free_motion(&mut self, _t: f64, _x: &Vector<N>) {}
     /// Recompute what is derived from the parameters.
     fn refresh(&mut self);
     /// What the parameters must satisfy together (each is checked against

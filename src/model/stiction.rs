@@ -47,11 +47,6 @@ pub struct Stiction {
     pub per_speed: f64,
 }
 
-/// A body moving the other way than its mode by more than this (in
-/// indicator units) was moving freely (R = 0, where the mode acts on
-/// nothing) and is re-synchronised, not brought to rest.
-const RESYNC: f64 = 1e-6;
-
 impl Stiction {
     /// The indicator: while stuck, the driving torque's excess over the
     /// resisting one, |d| - R (it breaks away when this rises through 0);
@@ -68,24 +63,19 @@ impl Stiction {
         }
     }
 
-    /// The motion after the stiction indicator's event at speed v, and
-    /// whether v is to be set to 0 (the body reached rest there). A stuck
-    /// body breaks away in the direction of d; a moving one that reached
-    /// rest sticks if |d| <= R, and otherwise goes on through zero in the
-    /// direction of d; one that moved freely against its mode takes the
-    /// direction it moves in. (|d| within the integrator's deadband above R
+    /// The motion after the stiction indicator's event, and whether the
+    /// speed is to be set to 0 (the body reached rest there). A stuck
+    /// body breaks away in the direction of d; a moving one reached rest,
+    /// however far past zero the event's point lies (an importer that
+    /// locates events coarsely, or not at all, stops past the crossing),
+    /// and sticks if |d| <= R, and otherwise goes on through zero in the
+    /// direction of d. (|d| within the integrator's deadband above R
     /// sticks: deciding ties the other way, it would go on through zero
     /// with d falling back below R at once, and reach rest again without
-    /// time advancing.)
-    pub fn after_event(&self, d: f64, r: f64, v: f64, motion: Motion) -> (Motion, bool) {
-        if !motion.stuck() && v * motion.sign() * self.per_speed < -RESYNC {
-            let m = if v > 0.0 {
-                Motion::Forward
-            } else {
-                Motion::Backward
-            };
-            return (m, false);
-        }
+    /// time advancing.) A body whose mode went stale while it moved
+    /// freely is aligned before anything resists it (`aligned`), so it
+    /// never comes here moving against its mode.
+    pub fn after_event(&self, d: f64, r: f64, motion: Motion) -> (Motion, bool) {
         let tie = DEADBAND / self.per_torque;
         let m = if motion.stuck() || d.abs() > r + tie {
             if d >= 0.0 {
@@ -99,9 +89,23 @@ impl Stiction {
         (m, !motion.stuck())
     }
 
+    /// The motion of a free body (R identically 0, so its direction mode
+    /// acts on nothing and its speed's zero crossings are not watched) at
+    /// speed v: the direction it moves in. Called before new inputs take
+    /// effect, so that a resistance they bring acts against the motion.
+    pub fn aligned(v: f64, motion: Motion) -> Motion {
+        if motion.stuck() || v * motion.sign() >= 0.0 {
+            motion
+        } else if v > 0.0 {
+            Motion::Forward
+        } else {
+            Motion::Backward
+        }
+    }
+
     /// The motion of a body at rest under these torques.
     pub fn at_rest(&self, d: f64, r: f64) -> Motion {
-        self.after_event(d, r, 0.0, Motion::Forward).0
+        self.after_event(d, r, Motion::Forward).0
     }
 
     /// The motion of a body starting at speed v.
@@ -126,32 +130,34 @@ mod tests {
     };
 
     #[test]
-    fn a_body_sticks_reverses_breaks_away_and_resynchronises() {
+    fn a_body_sticks_reverses_breaks_away_and_aligns_when_free() {
         // Reaching rest with |d| <= R: sticks, speed set to 0.
         assert_eq!(
-            S.after_event(0.5, 1.0, 0.0, Motion::Forward),
+            S.after_event(0.5, 1.0, Motion::Forward),
             (Motion::Stuck, true)
         );
         // Reaching rest driven back beyond R: reverses.
         assert_eq!(
-            S.after_event(-2.0, 1.0, 0.0, Motion::Forward),
+            S.after_event(-2.0, 1.0, Motion::Forward),
             (Motion::Backward, true)
         );
         // A tie sticks.
         assert_eq!(
-            S.after_event(1.0 + 1e-10, 1.0, 0.0, Motion::Forward),
+            S.after_event(1.0 + 1e-10, 1.0, Motion::Forward),
             (Motion::Stuck, true)
         );
         // Stuck: breaks away in the direction of d.
         assert_eq!(
-            S.after_event(-1.5, 1.0, 0.0, Motion::Stuck),
+            S.after_event(-1.5, 1.0, Motion::Stuck),
             (Motion::Backward, false)
         );
-        // Moving freely the other way than the mode: takes that direction.
-        assert_eq!(
-            S.after_event(0.0, 0.0, -3.0, Motion::Forward),
-            (Motion::Backward, false)
-        );
+        // A free body moving against its stale mode takes its direction;
+        // one moving with it, or at rest, keeps its mode.
+        assert_eq!(Stiction::aligned(-3.0, Motion::Forward), Motion::Backward);
+        assert_eq!(Stiction::aligned(3.0, Motion::Backward), Motion::Forward);
+        assert_eq!(Stiction::aligned(3.0, Motion::Forward), Motion::Forward);
+        assert_eq!(Stiction::aligned(0.0, Motion::Backward), Motion::Backward);
+        assert_eq!(Stiction::aligned(0.0, Motion::Stuck), Motion::Stuck);
         assert_eq!(S.initial(0.0, 1.0, 2.0), Motion::Forward);
         assert_eq!(S.initial(0.5, 1.0, 0.0), Motion::Stuck);
         // Free: the speed is not watched.

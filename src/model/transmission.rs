@@ -13,6 +13,7 @@ use super::orifice::{orifice_with, Laminar, Valve};
 use super::pump::{Elements, LossEval, Pump, PumpCoefficients, ELEMENTS};
 use super::relief::{Relief, ReliefEval};
 use super::shaft::{Motion, Shaft, ShaftEval, STICTION};
+use super::stiction::Stiction;
 use super::{Physics, Unknown};
 use crate::solver::{HybridSystem, Jacobian, StateJacobian, Vector, Watch};
 use crate::variables::transmission::{nominal, vr, Inputs, Locals, Outputs, Parameters};
@@ -816,7 +817,7 @@ impl HybridSystem<NX, NQ, NE> for Transmission {
                 // there (the located point may be a rounding error past it),
                 // whether it then sticks or goes on through zero.
                 let (motion, rest) =
-                    STICTION.after_event(e.driving, e.resisting, x[WS], self.modes.motion);
+                    STICTION.after_event(e.driving, e.resisting, self.modes.motion);
                 if rest {
                     x[WS] = 0.0;
                 }
@@ -1195,6 +1196,11 @@ impl Physics<NX, NQ, NE> for Transmission {
     }
     fn set_mode(&mut self, mode: Modes) {
         self.modes = mode;
+    }
+    fn align_free_motion(&mut self, t: f64, x: &Vector<NX>) {
+        if self.k.shaft.free(self.smooth(t).load) {
+            self.modes.motion = Stiction::aligned(x[WS], self.modes.motion);
+        }
     }
     fn refresh(&mut self) {
         Transmission::refresh(self)

@@ -240,7 +240,9 @@ where
         }
         if self.model_exchange {
             // Continuous (Real) inputs act at once; the discrete ones (pump
-            // commands) and the modes change in event mode only.
+            // commands) and the modes change in event mode only, but for a
+            // free body's direction, which acts on nothing until the new
+            // inputs resist it.
             let mut now = self.model.inputs().clone();
             for v in self.own_variables(Causality::Input, VarType::Real) {
                 if let (Some(slot), Some(x)) = (now.real_mut(v.vr), self.pending.real(v.vr)) {
@@ -248,9 +250,15 @@ where
                 }
             }
             self.inputs_touched = now != self.pending;
+            self.model.align_free_motion(self.time, &self.x);
+            self.modes = self.model.mode();
             self.model.set_inputs(self.time, &now, &[]);
             return;
         }
+        self.sample_now();
+        self.model.set_mode(self.modes);
+        self.model.align_free_motion(self.time, &self.x);
+        self.modes = self.model.mode();
         self.restart_here(true);
         self.rates = self.pending_rates;
         self.ramping = self.rates.iter().any(|&r| r != 0.0);

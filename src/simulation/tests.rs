@@ -457,3 +457,113 @@ fn stuck_wheels_break_away_alike_either_way() {
         assert!(forwards < indicator(1.0, twist), "no gear friction counted");
     }
 }
+
+/// An importer that locates events coarsely, or not at all, stops past a
+/// shaft's zero crossing: however far past, the shaft reached rest, and
+/// with less than its load on it, it sticks. (It used to reverse beyond
+/// 1e-5 rad/s past zero, so a fixed-step importer saw it chatter.)
+#[test]
+fn model_exchange_a_shaft_stopped_past_its_zero_crossing_sticks() {
+    use crate::model::shaft::Motion;
+    for past in [1e-6, 2e-5, 1e-3, 0.1] {
+        let mut sim = model_exchange(DIGITAL);
+        let mut x = states_of(&mut sim);
+        x[1] = 2e7;
+        sim.set_continuous_states(&x).unwrap();
+        sim.update_discrete_states().unwrap();
+        assert_eq!(sim.modes.motion, Motion::Forward);
+        x[1] = 2e6; // q_s p_s = 9.5 N.m, below the 60 N.m load
+        x[WS] = -past;
+        sim.set_continuous_states(&x).unwrap();
+        assert!(sim.event_pending());
+        let u = sim.update_discrete_states().unwrap();
+        assert!(u.values_changed && sim.modes.motion.stuck(), "{past}");
+        assert_eq!(states_of(&mut sim)[WS], 0.0);
+    }
+}
+
+/// The drivetrain's wheels alike: braked to rest past zero, they stick.
+#[test]
+fn model_exchange_wheels_stopped_past_their_zero_crossing_stick() {
+    use super::component::DrivetrainSimulation;
+    use crate::model::drivetrain::WW;
+    use crate::model::shaft::Motion;
+    use crate::variables::drivetrain::vr as dvr;
+    use crate::variables::ModelKind;
+    let model = model_of(ModelKind::Drivetrain);
+    for past in [1e-6, 1e-3, 0.1] {
+        let mut sim = DrivetrainSimulation::new(model, Interface::ModelExchange);
+        set_reals(&mut sim, &[dvr::INITIAL_VEHICLE_SPEED], &[1.0]).unwrap();
+        sim.initialize().unwrap();
+        assert_eq!(sim.modes.wheels, Motion::Forward);
+        set_reals(&mut sim, &[dvr::BRAKE_COMMAND], &[1.0]).unwrap();
+        let mut x = vec![0.0; sim.state_count()];
+        sim.continuous_states(&mut x).unwrap();
+        x[WW] = -past;
+        sim.set_continuous_states(&x).unwrap();
+        assert!(sim.event_pending());
+        sim.update_discrete_states().unwrap();
+        assert!(sim.modes.wheels.stuck(), "{past}");
+        sim.continuous_states(&mut x).unwrap();
+        assert_eq!(x[WW], 0.0);
+    }
+}
+
+/// A free shaft (no load, no Coulomb friction of its own) is not watched,
+/// so its direction mode may be stale: turning backwards under a
+/// `Forward` mode. A load set then resists the way it turns, in both
+/// interfaces, and the shaft is not stopped.
+#[test]
+fn a_free_shaft_takes_its_direction_before_a_load_resists_it() {
+    use crate::model::shaft::Motion;
+    // Model Exchange: the importer's state turns backwards.
+    let mut sim = model_exchange(DIGITAL);
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[0.0]).unwrap();
+    let mut x = states_of(&mut sim);
+    x[1] = 2e7;
+    sim.set_continuous_states(&x).unwrap();
+    sim.update_discrete_states().unwrap();
+    assert_eq!(sim.modes.motion, Motion::Forward);
+    x[1] = 1e6;
+    x[WS] = -5.0;
+    sim.set_continuous_states(&x).unwrap();
+    assert!(!sim.event_pending(), "a free shaft's speed is not watched");
+    let free = derivatives_of(&mut sim)[WS];
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[60.0]).unwrap();
+    let loaded = derivatives_of(&mut sim)[WS];
+    assert_eq!(sim.modes.motion, Motion::Backward);
+    assert!(
+        loaded > free,
+        "the load drives it on backwards: {loaded} {free}"
+    );
+    assert!(!sim.event_pending());
+    assert_eq!(states_of(&mut sim)[WS], -5.0);
+    // Co-Simulation: driven forwards, then backwards by the shaft port
+    // with nothing resisting, then loaded.
+    let mut sim = started(DIGITAL);
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[0.0]).unwrap();
+    let mut t = 0.0;
+    while read(&mut sim, vr::MOTOR_SPEED) < 20.0 {
+        sim.do_step(t, 1e-3).unwrap();
+        t += 1e-3;
+        assert!(t < 1.0);
+    }
+    set_reals(&mut sim, &[vr::PUMP_SPEED], &[0.0]).unwrap();
+    set_reals(&mut sim, &[vr::EXTERNAL_TORQUE], &[-200.0]).unwrap();
+    while read(&mut sim, vr::MOTOR_SPEED) > -5.0 {
+        sim.do_step(t, 1e-3).unwrap();
+        t += 1e-3;
+        assert!(t < 2.0);
+    }
+    let turning = read(&mut sim, vr::MOTOR_SPEED);
+    assert_eq!(
+        sim.modes.motion,
+        Motion::Forward,
+        "stale, as nothing resisted it"
+    );
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[60.0]).unwrap();
+    sim.do_step(t, 1e-6).unwrap();
+    assert_eq!(sim.modes.motion, Motion::Backward);
+    let after = read(&mut sim, vr::MOTOR_SPEED);
+    assert!(after < 0.9 * turning, "not stopped: {after} from {turning}");
+}
