@@ -103,6 +103,11 @@ pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
 pub unsafe extern "C" fn fmi2SetTime(c: fmi2Component, time: fmi2Real) -> fmi2Status {
     call(c, "fmi2SetTime", Op::SetTime, |inst| {
         let r = inst.component.set_time(time);
+        if r.is_ok() {
+            // Time moved back within a completed step (a root search): the
+            // last completed point is no longer behind the state.
+            inst.last_successful_time = inst.last_successful_time.min(time);
+        }
         done(inst, "fmi2SetTime", r)
     })
 }

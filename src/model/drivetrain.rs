@@ -630,11 +630,18 @@ impl Physics<NX, NQ, NE> for Drivetrain {
     fn max_internal_steps(&self) -> u64 {
         self.params.max_internal_steps.max(1) as u64
     }
-    fn check(&self, model: usize, _now: f64, x: &Vector<NX>, mode: &Modes) -> Result<(), String> {
+    fn check(
+        &self,
+        model: usize,
+        _now: f64,
+        x: &Vector<NX>,
+        mode: &Modes,
+        importer_owns_x: bool,
+    ) -> Result<(), String> {
         if MODELS.get(model).map(|m| m.kind) != Some(ModelKind::Drivetrain) {
             return Err("the state belongs to another model".into());
         }
-        if mode.wheels.stuck() && x[WW] != 0.0 {
+        if mode.wheels.stuck() && x[WW] != 0.0 && !importer_owns_x {
             return Err("the wheels are held by stiction but turning".into());
         }
         if !(self.ramp.t0.is_finite() && self.ramp.rates.iter().all(|r| r.is_finite()))

@@ -98,9 +98,17 @@ pub trait Physics<const N: usize, const Q: usize, const E: usize>:
     /// Checks of a state that came from outside, beyond finite numbers and
     /// declared ranges (which the simulation checks): is it a state of
     /// model `MODELS[model]`, consistent with the modes and the clock at
-    /// `now`?
-    fn check(&self, model: usize, now: f64, x: &Vector<N>, mode: &Self::Mode)
-        -> Result<(), String>;
+    /// `now`? In Model Exchange (`importer_owns_x`) the importer sets x as
+    /// it likes (a finite-difference column of a stuck shaft's speed), so
+    /// x is not checked against the modes there.
+    fn check(
+        &self,
+        model: usize,
+        now: f64,
+        x: &Vector<N>,
+        mode: &Self::Mode,
+        importer_owns_x: bool,
+    ) -> Result<(), String>;
     /// A line for the event log: the modes now.
     fn describe_mode(mode: &Self::Mode) -> String;
 

@@ -1222,11 +1222,18 @@ impl Physics<NX, NQ, NE> for Transmission {
         self.params.max_internal_steps.max(1) as u64
     }
 
-    fn check(&self, model: usize, now: f64, x: &Vector<NX>, mode: &Modes) -> Result<(), String> {
+    fn check(
+        &self,
+        model: usize,
+        now: f64,
+        x: &Vector<NX>,
+        mode: &Modes,
+        importer_owns_x: bool,
+    ) -> Result<(), String> {
         if MODELS.get(model).map(|m| m.kind) != Some(ModelKind::Transmission(self.pump.kind())) {
             return Err("the state belongs to another model".into());
         }
-        if mode.motion.stuck() && x[WS] != 0.0 {
+        if mode.motion.stuck() && x[WS] != 0.0 && !importer_owns_x {
             return Err("the shaft is held by stiction but turning".into());
         }
         if !(self.ramp.t0.is_finite() && self.ramp.rates.iter().all(|r| r.is_finite()))

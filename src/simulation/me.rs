@@ -67,6 +67,12 @@ where
         if !t.is_finite() {
             return Err(format!("time {t:?} is not finite"));
         }
+        if t < self.start_time {
+            return Err(format!(
+                "time {t:?} is before the start time {:?}",
+                self.start_time
+            ));
+        }
         self.time = t;
         Ok(())
     }

@@ -427,10 +427,11 @@ where
         // The model as at the communication time, and as where the
         // integrator has reached.
         let m = self.model_index;
-        self.model.check(m, self.time, &now.x, &now.modes)?;
+        let me = self.model_exchange;
+        self.model.check(m, self.time, &now.x, &now.modes, me)?;
         let ahead = self.integrator.t.max(self.time);
         self.model
-            .check(m, ahead, &self.integrator.x, &self.model.mode())?;
+            .check(m, ahead, &self.integrator.x, &self.model.mode(), me)?;
         let limit = crate::solver::COUNTER_LIMIT;
         if [
             self.events.count as u64,

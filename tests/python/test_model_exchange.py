@@ -435,3 +435,50 @@ def test_a_pump_command_set_in_event_mode_acts_at_once():
     f.enterEventMode()
     f.newDiscreteStates()
     assert f.getReal([flow])[0] == pytest.approx(before * 6 / 30, rel=1e-12)
+
+
+def test_a_state_serialized_after_legal_calls_deserializes(me_model):
+    """What fmi2SerializeFMUstate accepts, fmi2DeSerializeFMUstate takes back,
+    in the same instance and a fresh one: after time moved back within a
+    completed integrator step to a root, and with a stuck shaft's (wheels')
+    speed set off zero by the importer (a finite-difference column). Both
+    were refused before. A time before the start is refused, the state kept."""
+    model = me_model
+    inputs, push, value, speed = model.me["breakaway"]
+
+    def round_trip(f):
+        blob = f.serializeFMUstate(f.getFMUstate())
+        f.deSerializeFMUstate(blob)
+        fresh = ME(model)
+        fresh.fmu.deSerializeFMUstate(blob)
+        fresh.fmu.freeInstance()
+
+    m = started_me(model, inputs=inputs)
+    f = m.fmu
+    x0 = get_states(f)
+    f.setTime(6e-3)
+    set_states(f, x0 + 6e-3 * get_derivatives(f))
+    get_derivatives(f)
+    f.completedIntegratorStep()
+    f.setTime(4.8e-3)
+    set_states(f, x0 + 4.8e-3 * get_derivatives(f))
+    f.enterEventMode()
+    round_trip(f)
+    f.terminate()
+    f.freeInstance()
+
+    m = started_me(model, inputs=inputs)
+    f = m.fmu
+    x = get_states(f)
+    j = m.states.index(speed)
+    assert x[j] == 0.0
+    x[j] = 1e-12
+    set_states(f, x)
+    assert get_derivatives(f)[j] == 0.0  # stuck: its speed does not move
+    round_trip(f)
+    before = get_states(f)
+    assert status_of(lambda: f.setTime(-1.0)) == fmi2Error
+    assert np.array_equal(get_states(f), before)
+    round_trip(f)
+    f.terminate()
+    f.freeInstance()
