@@ -910,6 +910,11 @@ def mc_section(mc, md_vars, context):
         if rows:
             lines.append(f"- E_electric ({x}) − ({y}) depends most on " + _join(
                 f"`{n}` (rank correlation {rho:+.2f})" for n, rho, _ in rows) + ".")
+    draws = next((d["n"] for d in mc["cycle"].values() if "n" in d), 0)
+    if mc["sensitivity"] and draws > 3:
+        # Fisher's z: the 95 % half-width of a rank correlation near 0
+        lines.append(f"- With {draws} draws a rank correlation is known to about ±{1.96 / math.sqrt(draws - 3):.2f}, "
+                     "so coefficients closer than that are not ranked against each other.")
     return "\n".join(lines)
 
 
