@@ -295,13 +295,22 @@ impl Values for SampledSimulation {
         self.initialized
     }
     fn read_real(&mut self, v: &Variable, _: &mut Held) -> Option<f64> {
-        self.slots(v).real(v.vr)
+        match self.before_first_sample(v) {
+            Some(out) => out.real(v.vr),
+            None => self.slots(v).real(v.vr),
+        }
     }
     fn read_integer(&mut self, v: &Variable, _: &mut Held) -> Option<i32> {
-        self.slots(v).integer(v.vr)
+        match self.before_first_sample(v) {
+            Some(out) => out.integer(v.vr),
+            None => self.slots(v).integer(v.vr),
+        }
     }
     fn read_boolean(&mut self, v: &Variable, _: &mut Held) -> Option<bool> {
-        self.slots(v).boolean(v.vr)
+        match self.before_first_sample(v) {
+            Some(out) => out.boolean(v.vr),
+            None => self.slots(v).boolean(v.vr),
+        }
     }
     fn write_real(&mut self, v: &Variable, x: f64) {
         if let Some(s) = self.slots_mut(v).and_then(|s| s.real_mut(v.vr)) {
@@ -321,6 +330,29 @@ impl Values for SampledSimulation {
 }
 
 impl SampledSimulation {
+    /// Before initialisation ends, an output reads what the first sample
+    /// will give, from the parameters and the input set so far: the
+    /// outputs are calculated (FMI 2.0 computes them in Initialization
+    /// Mode), and a master passes them on to the inputs it initialises.
+    /// None once sampled, or for a variable that is no output; the start
+    /// values while the parameters do not yet agree with each other.
+    fn before_first_sample(&self, v: &Variable) -> Option<Outputs> {
+        if self.initialized || v.causality != Causality::Output {
+            return None;
+        }
+        if controller::check(&self.params).is_err() {
+            return None;
+        }
+        let t = self.start_time;
+        let (out, _) = controller::sample(
+            &self.params,
+            &Memory::default(),
+            t,
+            self.inputs.vehicle_speed,
+        );
+        Some(out)
+    }
+
     fn slots(&self, v: &Variable) -> &dyn Slots {
         match v.causality {
             Causality::Parameter => &self.params,

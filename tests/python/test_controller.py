@@ -145,6 +145,30 @@ def test_the_first_sample_is_taken_when_initialisation_ends():
     c.free()
 
 
+def test_outputs_read_in_initialization_mode_are_the_first_samples():
+    # A master initialising the coupled FMUs passes the controller's outputs
+    # on in Initialization Mode: they must be those the first sample gives,
+    # from what is set so far (before, the start values: brake 0).
+    for v0, gain in ((0.0, None), (-0.3, 0.0), (0.5, None)):
+        inst = harness.Instance(MODEL.fmu, name="init")
+        f, vr = inst.fmu, inst.vr
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        if gain is not None:
+            inst.set({"speed_integral_gain": gain})
+        inst.set({"vehicle_speed": v0})
+        names = REALS + INTEGERS + BOOLEANS
+        def read():
+            return (f.getReal([vr(n) for n in REALS]), f.getInteger([vr(n) for n in INTEGERS]),
+                    f.getBoolean([vr(n) for n in BOOLEANS]))
+        during = read()
+        if v0 == 0.0:
+            assert during[0][0] == 1.0  # standing: the brake already holds
+        f.exitInitializationMode()
+        assert read() == during, f"v0 = {v0}: {names}"
+        inst.free()
+
+
 @pytest.mark.parametrize("start", [0.0, 5.0, 0.003])
 def test_samples_are_taken_every_period_from_the_start_time(start):
     p = params()
