@@ -286,7 +286,9 @@ impl Drivetrain {
             torque_on_motor: 0.0 - f.ts,
             shaft_torque: f.ts,
             vehicle_speed: self.k.vehicle.radius * f.ww,
-            wheel_speed: f.ww,
+            // The state itself (0 while stuck in the FMU's own integration;
+            // in Model Exchange what the importer set, as for any state).
+            wheel_speed: x[WW],
             gearbox_input_speed: i * f.ww,
             shaft_twist: x[TH],
             distance: q[DIST],
@@ -435,7 +437,7 @@ impl Drivetrain {
                 gu[U_MOTOR] = s * gtm;
             }
             vr::VEHICLE_SPEED => ww_by(&mut gx, r),
-            vr::WHEEL_SPEED => ww_by(&mut gx, 1.0),
+            vr::WHEEL_SPEED => gx[WW] = 1.0,
             vr::GEARBOX_INPUT_SPEED => ww_by(&mut gx, i),
             vr::SHAFT_TWIST => gx[TH] = 1.0,
             vr::DISTANCE => gx[NX + DIST] = 1.0,

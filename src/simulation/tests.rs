@@ -567,3 +567,32 @@ fn a_free_shaft_takes_its_direction_before_a_load_resists_it() {
     let after = read(&mut sim, vr::MOTOR_SPEED);
     assert!(after < 0.9 * turning, "not stopped: {after} from {turning}");
 }
+
+/// `wheel_speed` is a state and an output: in Model Exchange it reads what
+/// the importer set, stuck wheels too (their dynamics take it as 0), as
+/// the transmission's `motor_speed` does.
+#[test]
+fn model_exchange_a_state_that_is_an_output_reads_as_set() {
+    use super::component::DrivetrainSimulation;
+    use crate::model::drivetrain::WW;
+    use crate::variables::drivetrain::vr as dvr;
+    use crate::variables::ModelKind;
+    let mut sim =
+        DrivetrainSimulation::new(model_of(ModelKind::Drivetrain), Interface::ModelExchange);
+    sim.initialize().unwrap();
+    assert!(sim.modes.wheels.stuck());
+    let mut x = vec![0.0; sim.state_count()];
+    sim.continuous_states(&mut x).unwrap();
+    x[WW] = 0.02;
+    sim.set_continuous_states(&x).unwrap();
+    let mut out = [0.0];
+    get_reals(&mut sim, &[dvr::WHEEL_SPEED], &mut out).unwrap();
+    assert_eq!(out[0], 0.02);
+    let mut t = Sim::new(DIGITAL, Interface::ModelExchange);
+    t.initialize().unwrap();
+    assert!(t.modes.motion.stuck());
+    let mut x = states_of(&mut t);
+    x[WS] = 0.02;
+    t.set_continuous_states(&x).unwrap();
+    assert_eq!(read(&mut t, vr::MOTOR_SPEED), 0.02);
+}
