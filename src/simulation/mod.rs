@@ -690,7 +690,12 @@ where
             let h = 1e-7 * s.time.abs().max(1.0);
             let at = |k: f64| {
                 let (t, x, q) = (s.time + k * h, s.x + dx * (k * h), s.q + dq * (k * h));
-                s.model.outputs(t, &x, &q, &x).real(vr).unwrap_or(0.0)
+                // The peaks of a step that starts here: the running maximum
+                // from now, which holds while its state falls.
+                s.model
+                    .outputs(t, &x, &q, &x.sup(&s.x))
+                    .real(vr)
+                    .unwrap_or(0.0)
             };
             one_sided_slope(at(0.0), at(1.0), at(2.0), h)
         });

@@ -387,6 +387,26 @@ def test_output_derivatives_are_the_state_rates_and_are_checked(model):
     inst.free()
 
 
+def test_a_peak_outputs_derivative_is_that_of_the_next_steps_peak():
+    """The peak over a step that starts at the communication point rises
+    with its pressure and holds while the pressure falls: its derivative is
+    max(dp/dt, 0), not dp/dt (which a master would extrapolate below the
+    peak it then reads)."""
+    inst = started()
+    f = inst.fmu
+    _, get_der = _derivative_calls(f)
+    signs = set()
+    for k in range(400):
+        f.doStep(k * 1e-3, 1e-3)
+        for p in ("pump_pressure", "motor_pressure"):
+            (dp,) = inst.get([f"der({p})"])
+            (dpeak,) = get_der([inst.vr(f"{p}_peak")], [1])
+            assert dpeak == pytest.approx(max(dp, 0.0), rel=1e-5, abs=1e-6 * abs(dp) + 1.0), (k, p)
+            signs.add(dp > 0)
+    assert signs == {True, False}  # both rising and falling pressures were met
+    inst.free()
+
+
 def test_output_derivatives_at_an_input_clamp_are_the_right_derivative(solver_model):
     """An input at its bound (the transmissions' valve_opening = 1, the
     drivetrain's brake_command = 0) with a rate set out of its range or
