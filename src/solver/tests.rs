@@ -1,6 +1,19 @@
 use super::*;
 use nalgebra::{Matrix2, Vector1, Vector2};
 
+/// The event methods of a system without events, over N states.
+macro_rules! no_events {
+    ($n:literal) => {
+        fn indicators(&self, _t: f64, _x: &Vector<$n>) -> Vector<0> {
+            Vector::<0>::zeros()
+        }
+        fn watch(&self) -> [Watch; 0] {
+            []
+        }
+        fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<$n>) {}
+    };
+}
+
 /// x' = A x with a stiff and a slow mode, plus the quadrature q' = x0^2.
 struct Linear {
     a: Matrix2<f64>,
@@ -20,13 +33,7 @@ impl HybridSystem<2, 1, 0> for Linear {
             fq_t: Vector1::zeros(),
         }
     }
-    fn indicators(&self, _t: f64, _x: &Vector<2>) -> Vector<0> {
-        Vector::<0>::zeros()
-    }
-    fn watch(&self) -> [Watch; 0] {
-        []
-    }
-    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<2>) {}
+    no_events!(2);
 }
 
 #[test]
@@ -223,13 +230,7 @@ impl HybridSystem<1, 0, 0> for Blows {
             fq_t: Vector::<0>::zeros(),
         }
     }
-    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
-        Vector::<0>::zeros()
-    }
-    fn watch(&self) -> [Watch; 0] {
-        []
-    }
-    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+    no_events!(1);
 }
 
 #[test]
@@ -404,13 +405,7 @@ impl HybridSystem<1, 1, 0> for Prothero {
             fq_t: Vector1::new(x[0]),
         }
     }
-    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
-        Vector::<0>::zeros()
-    }
-    fn watch(&self) -> [Watch; 0] {
-        []
-    }
-    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+    no_events!(1);
 }
 
 /// One step of size h from the exact state at t = 0.3: the errors of the
@@ -669,13 +664,7 @@ impl HybridSystem<1, 0, 0> for TwoHumps {
             fq_t: Vector::<0>::zeros(),
         }
     }
-    fn indicators(&self, _t: f64, _x: &Vector<1>) -> Vector<0> {
-        Vector::<0>::zeros()
-    }
-    fn watch(&self) -> [Watch; 0] {
-        []
-    }
-    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {}
+    no_events!(1);
 }
 
 /// One step over both humps: the peak over part of it is the hump inside
