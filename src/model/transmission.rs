@@ -814,8 +814,9 @@ impl HybridSystem<NX, NQ, NE> for Transmission {
                     .shaft
                     .eval(x[PS], u.load, u.external, self.modes.makeup_s);
                 // A turning shaft's event is its reaching rest: w_s is 0
-                // there (the located point may be a rounding error past it),
-                // whether it then sticks or goes on through zero.
+                // there (the located point may be past it, by a rounding
+                // error or by an importer's coarse step), whether it then
+                // sticks or goes on through zero.
                 let (motion, rest) =
                     STICTION.after_event(e.driving, e.resisting, self.modes.motion);
                 if rest {
