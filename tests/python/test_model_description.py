@@ -471,7 +471,40 @@ def test_model_structure(model):
     assert ders["der(motor_speed)"] == {"motor_pressure", "motor_speed", "load_torque", "external_torque"}
     initial = {u.variable.name for u in MD.initialUnknowns}
     assert set(outs) <= initial and {d.variable.name for d in MD.derivatives} <= initial
+    # w_s(0) = 0 whatever is set, and declared so (no initialisation loop
+    # through a coupled drivetrain's torque); the others depend on everything.
+    deps = {u.variable.name: u.dependencies for u in MD.initialUnknowns}
+    assert deps["motor_speed"] == [] and deps["pump_pressure"] is None
     assert MD.numberOfEventIndicators == 4
+
+
+def test_the_motor_speeds_initial_value_depends_on_nothing(solver_model):
+    """What the InitialUnknowns declare empty does not move in
+    Initialization Mode, whatever input or parameter is set (each to
+    another value in its range)."""
+    model = solver_model
+    MD = md_of(model)
+    empty = [u.variable.name for u in MD.initialUnknowns if u.dependencies == []]
+    if model.kind != "drivetrain":
+        assert empty == ["motor_speed"]
+    if not empty:
+        return
+    inst = harness.Instance(model.fmu)
+    f = inst.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    before = inst.get(empty)
+    for v in MD.modelVariables:
+        if v.type != "Real" or v.causality not in ("input", "parameter"):
+            continue
+        lo = float(v.min) if v.min is not None else -1e3
+        hi = float(v.max) if v.max is not None else 1e3
+        start = float(v.start)
+        new = start * 1.5 if 0 < start * 1.5 <= hi else (lo + hi) / 2 if hi < 1e300 else start + 1.0
+        inst.set({v.name: new})
+        assert inst.get(empty) == before, v.name
+        inst.set({v.name: start})
+    inst.free()
 
 
 def _drivetrain_structure(MD):

@@ -35,6 +35,10 @@ pub struct Variable {
     /// absolute tolerances by it.
     pub nominal: Option<f64>,
     pub depends: Vec<String>,
+    /// At initialisation, the inputs and parameters this output's or
+    /// state's initial value depends on (`initial_depends`); None, as FMI
+    /// reads a missing list: every one of them.
+    pub initial_depends: Option<Vec<String>>,
     /// For a state derivative: the state it is the derivative of.
     pub derivative_of: Option<String>,
     pub description: String,
@@ -338,6 +342,29 @@ mod tests {
         let negative = TABLE.replacen(at, &at.replace("1e7", "-1e7"), 1);
         let e = VariableTable::parse(&negative).unwrap_err();
         assert!(e.contains("nominal must be a positive Real"), "{e}");
+    }
+
+    #[test]
+    fn initial_dependencies_must_be_inputs_or_parameters_of_an_initial_unknown() {
+        let at = "initial_depends = []\n";
+        assert!(TABLE.contains(at));
+        let on_input = TABLE.replacen(
+            at,
+            "initial_depends = [\"pump_speed\", \"bulk_modulus\"]\n",
+            1,
+        );
+        VariableTable::parse(&on_input).unwrap();
+        let on_state = TABLE.replacen(at, "initial_depends = [\"pump_pressure\"]\n", 1);
+        let e = VariableTable::parse(&on_state).unwrap_err();
+        assert!(e.contains("neither an input nor a parameter"), "{e}");
+        let on_parameter = TABLE.replacen(
+            "name = \"bulk_modulus\"\n",
+            "name = \"bulk_modulus\"\ninitial_depends = []\n",
+            1,
+        );
+        assert_ne!(on_parameter, TABLE);
+        let e = VariableTable::parse(&on_parameter).unwrap_err();
+        assert!(e.contains("is for an initial unknown"), "{e}");
     }
 
     #[test]

@@ -282,16 +282,16 @@ fn variable(
             "{ctx}: inputs and parameters need a start value, outputs and locals (calculated) must not have one"
         ));
     }
-    let depends = v
-        .get("depends")
-        .and_then(Value::as_array)
-        .map(|a| {
+    let names = |key: &str| {
+        v.get(key).and_then(Value::as_array).map(|a| {
             a.iter()
                 .filter_map(Value::as_str)
                 .map(str::to_owned)
-                .collect()
+                .collect::<Vec<_>>()
         })
-        .unwrap_or_default();
+    };
+    let depends = names("depends").unwrap_or_default();
+    let initial_depends = names("initial_depends");
     let positive = match opt_str(v, "check").as_deref() {
         None => false,
         Some("positive") => true,
@@ -407,6 +407,7 @@ fn variable(
         positive,
         nominal,
         depends,
+        initial_depends,
         derivative_of: opt_str(v, "derivative_of"),
         description: req_str(v, "description", &ctx)?,
     })
@@ -443,6 +444,28 @@ fn cross_check(variables: &[Variable]) -> Result<(), String> {
                     "variable {}: a derivative must be a Real local",
                     v.name
                 ));
+            }
+        }
+        if let Some(initial) = &v.initial_depends {
+            let state = variables
+                .iter()
+                .any(|s| s.family == v.family && s.derivative_of.as_deref() == Some(&v.name));
+            if !(v.causality == Causality::Output || state || v.derivative_of.is_some()) {
+                return Err(format!(
+                    "variable {}: initial_depends is for an initial unknown (an output, a state or its derivative)",
+                    v.name
+                ));
+            }
+            for d in initial {
+                match variables.iter().find(|o| &o.name == d && o.family == v.family) {
+                    Some(o) if matches!(o.causality, Causality::Input | Causality::Parameter) => {}
+                    _ => {
+                        return Err(format!(
+                            "variable {}: its initial value depends on {d}, which is neither an input nor a parameter of its physics",
+                            v.name
+                        ))
+                    }
+                }
             }
         }
         for d in &v.depends {

@@ -151,6 +151,27 @@ fn unknown(t: &VariableTable, v: &Variable) -> md::Fmi2VariableDependency {
     }
 }
 
+/// The InitialUnknown of the variable at `index`: its `initial_depends`,
+/// or no list (every input and parameter).
+fn initial_unknown(t: &VariableTable, index: u32) -> md::Fmi2VariableDependency {
+    let v = &t.variables[index as usize - 1];
+    let mut deps: Vec<u32> = v
+        .initial_depends
+        .iter()
+        .flatten()
+        .map(|d| t.index_of(d) as u32)
+        .collect();
+    deps.sort_unstable();
+    md::Fmi2VariableDependency {
+        index,
+        dependencies_kind: deps
+            .iter()
+            .map(|_| md::DependenciesKind::Dependent)
+            .collect(),
+        dependencies: deps,
+    }
+}
+
 /// The units this model's variables use (the table declares those of all
 /// the models).
 fn units(t: &VariableTable) -> Vec<md::Fmi2Unit> {
@@ -198,8 +219,8 @@ pub fn model_description(t: &VariableTable) -> md::Fmi2ModelDescription {
         .filter(|v| v.causality == Causality::Output)
         .collect();
     let derivatives = t.derivatives();
-    // No dependencies here: at initialisation every unknown may depend on
-    // every input and parameter (the paper's p_p(0) does).
+    // At initialisation an unknown depends on every input and parameter
+    // (the paper's p_p(0) does) unless the table says on which.
     let mut initial: Vec<u32> = outputs.iter().map(|v| t.index_of(&v.name) as u32).collect();
     for (s, d) in &derivatives {
         initial.push(t.index_of(&d.name) as u32);
@@ -276,10 +297,7 @@ pub fn model_description(t: &VariableTable) -> md::Fmi2ModelDescription {
             initial_unknowns: md::InitialUnknowns {
                 unknowns: initial
                     .into_iter()
-                    .map(|index| md::Fmi2VariableDependency {
-                        index,
-                        ..Default::default()
-                    })
+                    .map(|index| initial_unknown(t, index))
                     .collect(),
             },
         },
@@ -298,7 +316,8 @@ pub fn model_description(t: &VariableTable) -> md::Fmi2ModelDescription {
 ///   schema has them;
 /// - it leaves out an empty `dependencies` list, and FMI 2.0 reads a
 ///   missing one as "depends on every known": an output that depends on
-///   nothing (the solver's counters) gets its `dependencies=""` back;
+///   nothing (the solver's counters), or an initial unknown whose start
+///   depends on nothing (w_s(0) = 0), gets its `dependencies=""` back;
 /// - it writes an empty list of ModelStructure (`<Derivatives/>` of a
 ///   model without states), which the schema does not allow: an empty one
 ///   is left out, as the schema has it.
@@ -322,17 +341,21 @@ pub fn model_description_xml(t: &VariableTable) -> String {
         xml = xml.replace(empty, "");
     }
     for (open, close, list) in [
-        ("<Outputs>", "</Outputs>", Causality::Output),
-        ("<Derivatives>", "</Derivatives>", Causality::Local),
+        ("<Outputs>", "</Outputs>", Some(Causality::Output)),
+        ("<Derivatives>", "</Derivatives>", Some(Causality::Local)),
+        ("<InitialUnknowns>", "</InitialUnknowns>", None),
     ] {
         let (Some(a), Some(b)) = (xml.find(open), xml.find(close)) else {
             continue;
         };
         let mut section = xml[a..b].to_owned();
-        for v in t.variables.iter().filter(|v| {
-            v.causality == list
-                && v.depends.is_empty()
-                && (list == Causality::Output || v.derivative_of.is_some())
+        for v in t.variables.iter().filter(|v| match list {
+            Some(c) => {
+                v.causality == c
+                    && v.depends.is_empty()
+                    && (c == Causality::Output || v.derivative_of.is_some())
+            }
+            None => v.initial_depends.as_ref().is_some_and(|d| d.is_empty()),
         }) {
             let i = t.index_of(&v.name);
             section = section.replace(
@@ -396,6 +419,23 @@ mod tests {
                 .unwrap();
             let i = t.index_of(&free.name);
             assert!(xml.contains(&format!(r#"<Unknown index="{i}" dependencies="""#)));
+            // The initial unknowns: those the table lists knowns for have
+            // them (an empty list written as such), the others none.
+            let initial = &xml[xml.find("<InitialUnknowns>").unwrap()..];
+            for v in &t.variables {
+                let i = t.index_of(&v.name);
+                match &v.initial_depends {
+                    Some(d) if d.is_empty() => assert!(
+                        initial.contains(&format!(r#"<Unknown index="{i}" dependencies="""#)),
+                        "{}",
+                        v.name
+                    ),
+                    Some(_) => {
+                        assert!(initial.contains(&format!(r#"<Unknown index="{i}" dependencies="#)))
+                    }
+                    None => assert!(!initial.contains(&format!(r#"<Unknown index="{i}" d"#))),
+                }
+            }
             let de = back.default_experiment.as_ref().unwrap();
             assert_eq!(de.tolerance, Some(t.model.default_tolerance));
             let cs = back.co_simulation.as_ref().unwrap();
