@@ -478,17 +478,16 @@ def test_model_structure(model):
     assert MD.numberOfEventIndicators == 4
 
 
-def test_the_motor_speeds_initial_value_depends_on_nothing(solver_model):
-    """What the InitialUnknowns declare empty does not move in
-    Initialization Mode, whatever input or parameter is set (each to
-    another value in its range)."""
+def test_initial_values_declared_independent_move_with_nothing(solver_model):
+    """What the InitialUnknowns declare empty (the transmissions' w_s and
+    p_s, every energy integral, ...) does not move in Initialization Mode,
+    whatever input or parameter is set (each to another value in its
+    range)."""
     model = solver_model
     MD = md_of(model)
     empty = [u.variable.name for u in MD.initialUnknowns if u.dependencies == []]
-    if model.kind != "drivetrain":
-        assert empty == ["motor_speed"]
-    if not empty:
-        return
+    want = {"shaft_twist", "E_in"} if model.kind == "drivetrain" else {"motor_speed", "motor_pressure", "E_pump"}
+    assert want <= set(empty), empty
     inst = harness.Instance(model.fmu)
     f = inst.fmu
     f.setupExperiment(startTime=0.0)
