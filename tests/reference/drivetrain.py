@@ -721,6 +721,12 @@ def main():
     ap.add_argument("--convergence", action="store_true")
     ap.add_argument("--outdir", default=HERE)
     a = ap.parse_args()
+    if a.only:
+        known = [scn["name"] for path in (DT_SCENARIOS, CP_SCENARIOS)
+                 for scn in ref.load_scenarios(path)["scenarios"]]
+        for n in a.only:
+            if n not in known:
+                raise SystemExit("unknown scenario %r (known: %s)" % (n, ", ".join(known)))
     if a.check:
         sys.exit(0 if check() else 1)
     if a.convergence:
