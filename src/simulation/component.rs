@@ -7,7 +7,7 @@ use crate::instance::values::{Taken, Values};
 use crate::instance::{self, EventRecord, EventUpdate, Interface, StepFailure};
 use crate::model::drivetrain::{self, Drivetrain};
 use crate::model::transmission::{self, Transmission};
-use crate::variables::{ModelKind, Variable, MODELS};
+use crate::variables::{Causality, ModelKind, VarType, Variable, MODELS, VARIABLES};
 
 pub type TransmissionSimulation =
     Simulation<Transmission, { transmission::NX }, { transmission::NQ }, { transmission::NE }>;
@@ -152,7 +152,27 @@ impl instance::Component for Component {
         if !fits {
             return Err("the state's physics is not its model's".into());
         }
-        each!(self, s => s.validate())
+        each!(self, s => s.validate())?;
+        // Finite states can still make an output overflow (a twist of
+        // 1e307 on the shaft's spring), which every doStep after would
+        // return fmi2OK with and no getter could read: refused here.
+        if self.initialized() {
+            let model = self.model_index();
+            let (mut c, mut scratch) = (self.clone(), AnyScratch::default());
+            for v in VARIABLES.iter().filter(|v| {
+                v.in_model(model)
+                    && v.var_type == VarType::Real
+                    && matches!(v.causality, Causality::Output | Causality::Local)
+            }) {
+                match c.read_real(v, &mut scratch) {
+                    Some(x) if !x.is_finite() => {
+                        return Err(format!("its {} would be {x}, not finite", v.name))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Ok(())
     }
     fn set_input_derivative(&mut self, vr: u32, order: i32, value: f64) -> Result<(), String> {
         each!(self, s => s.set_input_derivative(vr, order, value))

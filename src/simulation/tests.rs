@@ -114,6 +114,17 @@ fn decoded_fields_are_checked_one_by_one() {
         }),
         "position",
     );
+    // Finite, but an output from it overflows (the stored energy goes
+    // with p^2): every doStep after would return fmi2OK unreadable.
+    refused(
+        &edit(&|s| {
+            let sim = sim_of(s);
+            sim.sample_now();
+            sim.x[0] = 1e170;
+            sim.integrator.reset(sim.time, sim.x, sim.q, sim.modes);
+        }),
+        "E_stored would be inf",
+    );
     // The other model's fields too, though this one never reads them
     // (the fuzzer found a NaN there accepted).
     refused(
