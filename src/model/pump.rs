@@ -291,7 +291,9 @@ impl PumpCoefficients {
 pub enum Elements {
     /// Co-Simulation: in closed form under commands constant since
     /// `t_ref`, y_i(t) = s_i + (y_i(t_ref) - s_i) exp(-(t - t_ref)/T).
-    /// (The integrator's clock only moves forwards.)
+    /// (Co-Simulation's integrator clock only moves forwards; the digital
+    /// pump's on/off commands keep this form in Model Exchange too, since
+    /// they change only at events.)
     Lagging { y_ref: PerElement, t_ref: f64 },
     /// Model Exchange: the positions are continuous states of the
     /// importer's, whose clock may move back.
@@ -329,6 +331,11 @@ impl Elements {
         let mut y = [0.0; ELEMENTS];
         let mut dy = [0.0; ELEMENTS];
         match *self {
+            // Before the reference time (a Model Exchange importer may set
+            // its clock back past the event that switched a command) the
+            // elements stand where they were at it: the closed form run
+            // backwards would leave [0, 1].
+            Elements::Lagging { y_ref, t_ref } if t < t_ref => return (y_ref, dy),
             Elements::Lagging { y_ref, t_ref } if k.ramping => {
                 for i in 0..ELEMENTS {
                     (y[i], dy[i]) = ramped(y_ref[i], s[i], k.command_rates[i], tv, t - t_ref);

@@ -338,6 +338,28 @@ fn model_exchange_time_may_move_back_after_a_continuous_input_change_digital() {
     deserialize::<Component>(&serialize(&snap).unwrap(), DIGITAL).unwrap();
 }
 
+/// A clock set back past the event that switched a pump off finds the
+/// valves where they stood at that event, not the closed form run
+/// backwards (which left [0, 1]: 1.35 times the full flow at 10 ms before).
+#[test]
+fn model_exchange_time_set_back_past_a_switching_event_holds_the_valves() {
+    let mut sim = model_exchange(DIGITAL);
+    sim.set_time(0.02).unwrap();
+    let before = read(&mut sim, vr::PUMP_FLOW);
+    set_booleans(&mut sim, &[vr::PUMP4_ON], &[false]).unwrap();
+    sim.update_discrete_states().unwrap();
+    for t in [0.01, 0.019, 0.02] {
+        sim.set_time(t).unwrap();
+        let flow = read(&mut sim, vr::PUMP_FLOW);
+        assert!(
+            (flow - before).abs() <= 1e-12 * before,
+            "{t}: {flow} {before}"
+        );
+    }
+    sim.set_time(0.03).unwrap();
+    assert!(read(&mut sim, vr::PUMP_FLOW) < before);
+}
+
 /// An indicator switched early, just short of zero and heading for its
 /// forbidden side, leaves the new mode's indicator just beyond zero and
 /// heading back: that is no contradiction, or the mode would switch back
