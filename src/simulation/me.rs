@@ -127,14 +127,39 @@ where
         count(out.len(), E)?;
         self.sync_inputs();
         out.copy_from_slice(self.model.indicators(self.time, &self.x).as_slice());
-        Ok(())
+        if out.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err("an event indicator is not finite".into())
+        }
     }
 
     /// Event iteration (fmi2NewDiscreteStates): inputs set in event mode
     /// take effect, and every mode the state contradicts switches (a shaft
     /// that reaches rest sticks and its speed is set to exactly 0); see
     /// `crossed` for what counts as contradicted.
+    ///
+    /// Called again with time, states and inputs as it left them, it
+    /// changes nothing: the iteration is at its fixed point (FMI 2.0, 3.1),
+    /// as a master that iterates several FMUs' events at one instant
+    /// needs. Judged again, a mode switched a little early could switch
+    /// back: a shaft broken away just short of its root (its driving
+    /// torque still rising to the load) starts at w_s = 0 with a
+    /// deceleration of some 1e-7 rad/s2 that the rising torque reverses
+    /// within a microsecond, and would stick again, then break away again,
+    /// without time advancing.
     pub fn update_discrete_states(&mut self) -> Result<EventUpdate, String> {
+        if self.settled.as_ref().is_some_and(|s| {
+            s.time == self.time
+                && s.x == self.x
+                && s.extra == self.model.extra_states()
+                && s.inputs == self.pending
+        }) {
+            return Ok(EventUpdate {
+                values_changed: false,
+                modes_changed: false,
+            });
+        }
         // The discrete inputs held since continuous-time mode.
         self.take_discrete_inputs();
         let (x0, modes0) = (self.x, self.modes);
@@ -152,6 +177,12 @@ where
             switched[k] = true;
         }
         self.modes = self.model.mode();
+        self.settled = Some(super::Settled {
+            time: self.time,
+            x: self.x,
+            extra: self.model.extra_states().to_vec(),
+            inputs: self.pending.clone(),
+        });
         Ok(EventUpdate {
             values_changed: self.x != x0,
             modes_changed: self.modes != modes0,

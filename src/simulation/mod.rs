@@ -74,6 +74,19 @@ where
     pub ahead: EventRecord,
     /// The switchings reported since initialisation (`solver_events`).
     pub reported: u64,
+    /// Model Exchange: where the last event iteration left the modes (see
+    /// `update_discrete_states`).
+    pub(crate) settled: Option<Settled<P::Inputs, N>>,
+}
+
+/// The time, states and inputs at which an event iteration settled the
+/// modes.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Settled<I, const N: usize> {
+    pub time: f64,
+    pub x: Vector<N>,
+    pub extra: Vec<f64>,
+    pub inputs: I,
 }
 
 impl<P, const N: usize, const Q: usize, const E: usize> Simulation<P, N, Q, E>
@@ -112,6 +125,7 @@ where
             events: EventRecord::default(),
             ahead: EventRecord::default(),
             reported: 0,
+            settled: None,
         };
         s.prepare_initial_state();
         s
@@ -409,6 +423,14 @@ where
         }
         if self.last_step < 0.0 {
             return Err("the last communication step is negative".into());
+        }
+        if let Some(s) = &self.settled {
+            all_finite("the settled event's time and state", &[s.time])?;
+            all_finite("the settled event's time and state", s.x.as_slice())?;
+            all_finite("the settled event's time and state", &s.extra)?;
+            if s.extra.len() > self.model.extra_states().len() {
+                return Err("the settled event's state is corrupt".into());
+            }
         }
         if let Some(stop) = self.stop_time {
             if stop.is_nan() || stop < self.start_time {

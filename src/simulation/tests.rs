@@ -6,6 +6,7 @@ use super::Component;
 use crate::instance::snapshot::{deserialize, serialize};
 use crate::instance::values::{get_reals, set_booleans, set_integers, set_reals};
 use crate::instance::{FailureKind, Interface, Mode, Snapshot};
+use crate::model::shaft::Motion;
 use crate::model::transmission::{NQ, NX, WS};
 use crate::variables::transmission::vr;
 
@@ -388,6 +389,78 @@ fn model_exchange_an_early_switch_is_not_switched_back() {
     );
     let u = sim.update_discrete_states().unwrap();
     assert!(!u.modes_changed && sim.modes.makeup_s);
+}
+
+/// The event iteration is a fixed point (FMI 2.0, 3.1): a shaft that
+/// breaks away just short of its root (as an importer's root finder
+/// leaves it, the torque still rising to the load) starts at w_s = 0 with
+/// a tiny deceleration, and repeating the iteration at that instant must
+/// not stick it again, nor break it away after that.
+#[test]
+fn model_exchange_a_break_away_just_short_of_its_root_is_not_undone() {
+    use crate::model::transmission::NE;
+    let mut sim = model_exchange(DIGITAL);
+    let mut x = states_of(&mut sim);
+    x[0] = 2e7;
+    let shaft = |sim: &mut Sim, x: &[f64]| {
+        sim.set_continuous_states(x).unwrap();
+        let mut g = [0.0; NE];
+        sim.event_indicators(&mut g).unwrap();
+        g[0]
+    };
+    let (mut lo, mut hi) = (0.0, 2e7);
+    for _ in 0..200 {
+        x[1] = 0.5 * (lo + hi);
+        if shaft(&mut sim, &x) < 0.0 {
+            lo = x[1];
+        } else {
+            hi = x[1];
+        }
+    }
+    x[1] = lo;
+    let g = shaft(&mut sim, &x);
+    assert!((-1e-9..0.0).contains(&g), "{g}");
+    assert!(sim.modes.motion.stuck());
+    assert!(derivatives_of(&mut sim)[1] > 0.0, "the torque rises");
+    let u = sim.update_discrete_states().unwrap();
+    assert!(u.modes_changed && sim.modes.motion == Motion::Forward);
+    let dw = derivatives_of(&mut sim)[WS];
+    assert!(dw < 0.0 && dw > -1e-3, "it starts decelerating: {dw}");
+    for pass in 0..3 {
+        let u = sim.update_discrete_states().unwrap();
+        assert!(
+            !u.modes_changed && !u.values_changed && sim.modes.motion == Motion::Forward,
+            "pass {pass}: {:?}",
+            sim.modes.motion
+        );
+    }
+    assert!(!sim.event_pending());
+    // An input set at that instant is judged anew: a load beyond the
+    // torque sticks the shaft again.
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[200.0]).unwrap();
+    let u = sim.update_discrete_states().unwrap();
+    assert!(u.modes_changed && sim.modes.motion.stuck());
+}
+
+/// A state whose event indicators are not finite (a shaft twist near the
+/// largest double on its spring) gives an error, never infinities with
+/// fmi2OK.
+#[test]
+fn model_exchange_non_finite_event_indicators_are_refused() {
+    use super::component::DrivetrainSimulation;
+    use crate::model::drivetrain::NE;
+    let mut sim = DrivetrainSimulation::new(
+        model_of(crate::variables::ModelKind::Drivetrain),
+        Interface::ModelExchange,
+    );
+    sim.initialize().unwrap();
+    let mut x = vec![0.0; sim.state_count()];
+    sim.continuous_states(&mut x).unwrap();
+    x[0] = 1.7e308;
+    sim.set_continuous_states(&x).unwrap();
+    let mut g = [0.0; NE];
+    let e = sim.event_indicators(&mut g).unwrap_err();
+    assert!(e.contains("not finite"), "{e}");
 }
 
 /// Event iteration: a shaft at rest with more than its load on it breaks
