@@ -148,6 +148,74 @@ def convergence(steps, variants, tolerance=1e-8):
     return rows
 
 
+# The transmission's motor_inertia at which the stable step is bisected, as
+# fractions of its default (the paper's motor and load; coupled, a user sets
+# the motor's own, smaller).
+INERTIA_FRACTIONS = (1.0, 0.25)
+
+
+def default_of(fmu, name):
+    from fmpy import read_model_description
+    md = read_model_description(str(FMUS / fmu))
+    return next(float(v.start) for v in md.modelVariables if v.name == name)
+
+
+def default_motor_inertia():
+    return default_of("DigitalHydrostaticTransmission.fmu", "motor_inertia")
+
+
+def recommended_step(inertia, damping=None, stiffness=None):
+    """The largest communication step the README recommends for a motor
+    inertia I on the drivetrain's shaft of damping c and stiffness k (the
+    Drivetrain FMU's defaults unless given): min(I / (2 c), 0.5 sqrt(I / k)),
+    half a damper's time constant and half the inverse of the spring's
+    frequency. It held in every master variant at the default inertia and
+    at a quarter and a sixteenth of it (tests/python/test_coupling.py)."""
+    c = default_of("Drivetrain.fmu", "shaft_damping") if damping is None else damping
+    k = default_of("Drivetrain.fmu", "shaft_stiffness") if stiffness is None else stiffness
+    return min(inertia / (2 * c) if c > 0 else math.inf, 0.5 * math.sqrt(inertia / k))
+
+
+def runs_to_the_end(step, method, ex, inertia, tolerance=1e-8):
+    system, sched, t_stop = open_loop()
+    system.parameters["t"]["motor_inertia"] = inertia
+    res = simulate(system, t_stop, step, method=method, extrapolate=ex, order=["t", "d"],
+                   schedule=sched, record={"t": ["motor_speed"]}, tolerance=tolerance)
+    return res.failed is None
+
+
+def stability_limits(variants, rows, rel=0.02):
+    """The largest communication step at which each variant runs the
+    open-loop drive to its end (a coupling that blows up ends in
+    fmi2Discard), bisected to `rel` between the steps of the grid, at the
+    default motor inertia and at fractions of it. Bisection presumes one
+    limit: every step below it runs (the grid shows no failure below a
+    step that ran). Returns {(method, ex): [(fraction, lo, hi)]}."""
+    i0 = default_motor_inertia()
+    out = {}
+    for method, ex in variants:
+        mine = [r for r in rows if r["method"] == method and r["extrapolate"] == ex]
+        ok = [r["step"] for r in mine if r["failed"] is None]
+        bad = [r["step"] for r in mine if r["failed"]]
+        lo0 = max(ok) if ok else None
+        hi0 = min((b for b in bad if lo0 is None or b > lo0), default=None)
+        out[(method, ex)] = []
+        for f in INERTIA_FRACTIONS:
+            if lo0 is None or hi0 is None:
+                break
+            # A smaller inertia: the limit falls; start from a bracket that holds it.
+            lo, hi = (lo0, hi0) if f == 1.0 else (lo0 * f / 2, hi0)
+            while not runs_to_the_end(lo, method, ex, i0 * f):
+                lo, hi = lo / 2, lo
+            while hi / lo > 1 + rel:
+                mid = math.sqrt(lo * hi)
+                lo, hi = (mid, hi) if runs_to_the_end(mid, method, ex, i0 * f) else (lo, mid)
+            out[(method, ex)].append((f, lo, hi))
+            print(f"  {label(method, ex)}, motor_inertia x {f:g}: stable up to {lo * 1e3:.3g} ms, "
+                  f"not at {hi * 1e3:.3g} ms", flush=True)
+    return out
+
+
 def observed_order(rows, method, ex):
     """The slope of log(worst error) against log(step) over the steps where
     the variant is stable and its error above 1e-6 of range, clear of the
@@ -164,7 +232,7 @@ def label(method, ex):
     return ("Jacobi" if method == "jacobi" else "Gauss-Seidel") + (" + extrapolation" if ex else "")
 
 
-def write_convergence(rows, out, tolerance):
+def write_convergence(rows, out, tolerance, limits=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -193,7 +261,7 @@ def write_convergence(rows, out, tolerance):
             r = next(r for r in rows if r["step"] == s and r["method"] == m and r["extrapolate"] == e)
             cells.append("failed" if r["failed"] else f"{r['worst']:.1e}")
         lines.append(f"| {s:g} | " + " | ".join(cells) + " |")
-    lines += ["", "| variant | stable up to (s) | observed order | CPU per simulated s at 1 ms: FMUs | master |",
+    lines += ["", "| variant | stable at every step of the grid up to (s) | observed order | CPU per simulated s at 1 ms: FMUs | master |",
               "| --- | --- | --- | --- | --- |"]
     for m, e in VARIANTS:
         ok = [r["step"] for r in rows if r["method"] == m and r["extrapolate"] == e and r["failed"] is None]
@@ -207,6 +275,23 @@ def write_convergence(rows, out, tolerance):
                      f"{'-' if order is None else f'{order:.2f}'} | {cpu} |")
     lines += ["", "The FMUs' share is the CPU time inside their functions (doStep, get, set, the derivatives); "
               "the master's is the rest of the run (Python: the exchange, the bookkeeping)."]
+    if limits:
+        fr = INERTIA_FRACTIONS
+        lines += ["", "The stable limits lie between the grid's steps. Bisected (to 2 %, each step run "
+                  "over the whole drive), with the transmission's `motor_inertia` at its default I_0 "
+                  "and at fractions of it, the largest step that runs to the end:", "",
+                  "| variant | " + " | ".join(f"I_0 x {f:g}" for f in fr) + " |",
+                  "| --- | " + " | ".join("---" for _ in fr) + " |"]
+        for m, e in VARIANTS:
+            cells = [f"{lo * 1e3:.3g} ms" for _, lo, _ in limits.get((m, e), [])]
+            cells += ["-"] * (len(fr) - len(cells))
+            lines.append(f"| {label(m, e)} | " + " | ".join(cells) + " |")
+        ratios = [v[0][1] / v[1][1] for v in limits.values() if len(v) > 1 and fr[:2] == (1.0, 0.25)]
+        if ratios:
+            lines += ["", f"A quarter of the inertia cuts the stable step by {min(ratios):.1f} to "
+                      f"{max(ratios):.1f}, not by the 2 that sqrt(k / I) alone would give: the shaft damper's "
+                      "rate c / I, which goes with 1 / I, is as large as the spring's frequency sqrt(k / I) "
+                      "(README, \"Coupling to a drivetrain\", gives a step that holds for both)."]
     lines += ["", "![The worst error against the communication step](coupling.png)"]
     (out / "coupling.md").write_text("\n".join(lines) + "\n")
 
@@ -331,7 +416,14 @@ def main(argv=None):
         print("convergence against the monolithic reference:", flush=True)
         rows = convergence(steps, VARIANTS, tol)
         (out / "convergence.json").write_text(json.dumps(rows, indent=1) + "\n")
-        write_convergence(rows, out, tol)
+        limits = None
+        if not a.quick:
+            print("the largest stable step, bisected:", flush=True)
+            limits = stability_limits(VARIANTS, rows)
+            (out / "stability.json").write_text(json.dumps(
+                [{"method": m, "extrapolate": e, "inertia_fraction": f, "stable": lo, "unstable": hi}
+                 for (m, e), v in limits.items() for f, lo, hi in v], indent=1) + "\n")
+        write_convergence(rows, out, tol, limits)
     print(f"wrote {out}/drive.csv, drive.png" + ("" if a.no_convergence else ", coupling.md, coupling.png"))
 
 

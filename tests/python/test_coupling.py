@@ -3,6 +3,7 @@ project's own master (cosim.master) against the monolithic reference of the
 transmission and the drivetrain as one ODE (tests/reference/drivetrain.py,
 tests/reference/coupled_open_loop.csv)."""
 
+import math
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -135,3 +136,21 @@ def test_a_coupling_too_coarse_to_be_stable_is_discarded():
     assert res.failed is not None and "discard" in res.failed
     vals = res.values["t.motor_speed"][: res.steps + 1]
     assert np.all(np.isfinite(vals))
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.25, 1 / 16])
+def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
+    """README, "Coupling to a drivetrain": coupled, `motor_inertia` is the
+    motor's own, smaller than the default (the paper's motor and load), and
+    the stable step shrinks faster than sqrt(I). The recommended step,
+    min(I / (2c), 0.5 sqrt(I / k)), runs the open-loop drive to its end in
+    every master variant at a quarter of the default inertia, where 1 ms
+    does not, and with Gauss-Seidel and extrapolation at a sixteenth."""
+    inertia = drive.default_motor_inertia() * fraction
+    h = drive.recommended_step(inertia)
+    assert h < 1.5e-3 * math.sqrt(fraction)
+    variants = drive.VARIANTS if fraction == 0.25 else [("gauss-seidel", True)]
+    for method, ex in variants:
+        assert drive.runs_to_the_end(h, method, ex, inertia), (fraction, h, method, ex)
+    if fraction == 0.25:
+        assert not drive.runs_to_the_end(1e-3, "jacobi", False, inertia)
