@@ -203,9 +203,17 @@ where
     }
 
     /// After an accepted integrator step: whether the state already
-    /// contradicts a mode (an event the importer's root finder passed over).
+    /// contradicts a mode (an event the importer's root finder passed
+    /// over), or a discrete input set in continuous-time mode waits for
+    /// the event iteration that applies it (FMI 2.0 sets them in event
+    /// mode only; fmpy sets them at every root-function call). Asked for
+    /// here, it acts at the end of this step, not at whatever event comes
+    /// next for another reason.
     pub fn event_pending(&mut self) -> bool {
         self.sync_inputs();
+        if self.initialized && &self.pending != self.model.inputs() {
+            return true;
+        }
         let g = self.model.indicators(self.time, &self.x);
         let w = self.model.watch();
         let beyond = |k: usize| w[k].sign() * g[k] > DEADBAND;

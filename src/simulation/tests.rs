@@ -339,6 +339,24 @@ fn model_exchange_time_may_move_back_after_a_continuous_input_change_digital() {
     deserialize::<Component>(&serialize(&snap).unwrap(), DIGITAL).unwrap();
 }
 
+/// A pump command set in continuous-time mode (which FMI 2.0 does not
+/// allow, and fmpy does) waits for an event iteration, and the next
+/// completed integrator step asks for it.
+#[test]
+fn model_exchange_a_command_set_between_events_asks_for_one() {
+    let mut sim = model_exchange(DIGITAL);
+    sim.set_time(0.1).unwrap();
+    assert!(!sim.event_pending());
+    let before = read(&mut sim, vr::PUMP_FLOW);
+    set_booleans(&mut sim, &[vr::PUMP4_ON], &[false]).unwrap();
+    assert_eq!(read(&mut sim, vr::PUMP_FLOW), before, "not yet in force");
+    assert!(sim.event_pending());
+    sim.update_discrete_states().unwrap();
+    assert!(!sim.event_pending());
+    sim.set_time(0.2).unwrap();
+    assert!(read(&mut sim, vr::PUMP_FLOW) < before);
+}
+
 /// A clock set back past the event that switched a pump off finds the
 /// valves where they stood at that event, not the closed form run
 /// backwards (which left [0, 1]: 1.35 times the full flow at 10 ms before).
