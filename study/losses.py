@@ -183,7 +183,7 @@ def sample(n, md_vars, seed=0):
 
 
 # HP 46 about 10 K above the paper's 40 °C, as oil warms over a shift: a
-# viscosity outside the Monte Carlo's 36-44 mPa.s, so run as an alternative
+# viscosity outside the Monte Carlo's 32-51 mPa.s, so run as an alternative
 WARM_VISCOSITY = 0.026  # Pa.s
 WARM_OIL = "warm oil: 26 mPa.s instead of 40 (HP 46 about 10 K above the paper's 40 °C)"
 
@@ -194,7 +194,7 @@ def alternatives(md_vars):
     default, independently, so how one unit's default relates to another's
     stays as the defaults set it; and no source in docs/model.md §9 fixes
     how much the gear pumps churn against the piston pump, or how much
-    either slips; nor can it reach an oil warmer than the sampled viscosity
+    either slips beyond the ranges drawn; nor can it reach an oil warmer than the sampled viscosity
 range. Each alternative is run alone (study.alternative_runs)."""
     d = lambda name: float(md_vars[name].start)  # noqa: E731
     digital = ("a", "b")
@@ -203,7 +203,9 @@ range. Each alternative is run alone (study.alternative_runs)."""
          {"c": {"piston_pump_viscous": d("gear_pump_viscous")}}),
         ("the gear pumps churn as little as the piston pump (C_v,g = C_v,a)",
          {s: {"gear_pump_viscous": d("piston_pump_viscous")} for s in digital}),
-        ("the piston pump slips half as much", {"c": {"piston_pump_slip": d("piston_pump_slip") / 2}}),
+        # (half lies inside the Monte Carlo's 0.3 to 1.3 times the default)
+        ("the piston pump slips a quarter as much (about 98 % volumetric efficiency at 190 bar)",
+         {"c": {"piston_pump_slip": d("piston_pump_slip") / 4}}),
         ("the gear pumps slip half as much", {s: {"gear_pump_slip": d("gear_pump_slip") / 2} for s in digital}),
         (WARM_OIL, {s: {"oil_viscosity": WARM_VISCOSITY} for s in digital + ("c",)}),
     ]

@@ -873,7 +873,7 @@ def _off_centre(md_vars):
             names.append(f"`{r.name}`")
     if not names:
         return ""
-    return (" The published ranges of " + _join(names) + " are not centred on their defaults, so the draws' "
+    return (" The ranges of " + _join(names) + " are not centred on their defaults, so the draws' "
             "median differs from the nominal run's difference.")
 
 
@@ -918,7 +918,7 @@ def mc_section(mc, md_vars, context):
     return "\n".join(lines)
 
 
-def left_out(M, series, alternatives=None):
+def left_out(M, series, alternatives=None, md_vars=None):
     """docs/model.md §13, item by item: which way each effect the model leaves
     out would push the headline differences, with what these runs say about
     how far."""
@@ -943,7 +943,7 @@ def left_out(M, series, alternatives=None):
     lines.append(
         "- **Lumped lines, no wave propagation.** Pressure waves in the lines add to the peaks of fast flow changes, "
         "which the digital pump makes at every valve switching (" + _join(f"{n} toggles in ({s})" for s, n in toggles.items())
-        + "): the digital pump's peaks here are lower bounds, more so than the variable pump's. The energy "
+        + "): a real circuit's peaks may exceed the digital pump's here, more likely than the variable pump's. The energy "
         "answer does not move to first order.")
     relief = {s: M[s]["E_relief"] / max(M[s]["E_electric"], 1e-9) for s in M}
     lines.append(
@@ -954,13 +954,15 @@ def left_out(M, series, alternatives=None):
     gaps = {s: M[s]["E_electric"] - M["c"]["E_electric"] for s in bound if "c" in M}
     how_far = ""
     if bound:
-        how_far = (" How far, at most: a toggling pump diverts one time constant's worth of its flow to tank, and "
+        how_far = (" How far: a toggling pump diverts one time constant's worth of its flow to tank, and "
                    "throttled from the pump line's pressure that costs p_p q_i w_p T_v a toggle; summed over these "
                    "runs' toggles, at the pressure and speed of each, that is "
                    + _join(f"{bound[s] * KJ:.1f} kJ in ({s})" + (f" (against its {gaps[s] * KJ:+.1f} kJ from (c))"
                                                                    if s in gaps else "") for s in bound)
-                   + " of hydraulic energy, more at the wire. A real valve throttles part of that flow, from a "
-                   "pressure that rises or falls as it moves, so its cost is a fraction of the bound.")
+                   + " of hydraulic energy, more at the wire. That bounds a valve that moves within the model's "
+                   "T_v: it throttles part of that flow, from a pressure that rises or falls as it moves, so its "
+                   "cost is a fraction of the bound; a slower valve diverts flow for longer, and the bound grows "
+                   "with its time.")
     lines.append(
         "- **On/off valves as first-order lags, without pressure dependence.** A real poppet valve opens against the "
         "pressure more slowly than it closes and throttles while it moves, so each toggle costs energy and a small "
@@ -988,11 +990,15 @@ def left_out(M, series, alternatives=None):
                   f"returns to the inverter's DC link; what its capacitor cannot hold a braking resistor burns, so "
                   f"up to that much is lost (an upper bound: small swings are buffered and recovered), against "
                   f"(b)'s {gap * KJ:+.1f} kJ difference from (c).")
-        # the loss power of a torque growing with n^2 grows with n^3: its mean, not the mean speed's cube
+        # the loss power of a torque growing with n^2 grows with n^3: its mean, not the mean speed's cube;
+        # the model's viscous torque grows with n, its power with n^2
         mean_cube = float(np.mean((w / controllers.W_50HZ) ** 3))
+        mean_sq = float(np.mean((w / controllers.W_50HZ) ** 2))
         churn = (f" (b)'s shaft turned at {100 * mean_n:.0f} % of 50 Hz on average, so a churning torque growing "
                  f"with the square of speed, whose power grows with its cube, would cost about "
-                 f"{100 * mean_cube:.0f} % as much energy in (b) as in the strategies at 50 Hz")
+                 f"{100 * mean_cube:.0f} % as much energy in (b) as in the strategies at 50 Hz, where the "
+                 f"model's viscous torque, growing with speed, already charges (b) {100 * mean_sq:.0f} %, so the "
+                 f"change is about {100 * (1 - mean_cube / mean_sq):.0f} % of (b)'s viscous losses")
     else:
         churn = ""
     lines.append(
@@ -1024,7 +1030,51 @@ def left_out(M, series, alternatives=None):
         "- **Inverter losses that follow current only.** The inverter's loss a0 + a1 i + a2 i^2 has no part that "
         "follows power or output frequency, where a rectifier's and DC link's losses follow the power drawn: at low "
         "speed and load it overstates them. Only (b) has an inverter: this pushes towards (b).")
+    lines += _shared_limits(series, md_vars)
     return "\n".join(lines)
+
+
+def _shared_limits(series, md_vars):
+    """The items of docs/model.md §13 that act on every strategy much
+    alike, with how near these runs come to them."""
+    runs = {s: r.series for s, r in (series or {}).items() if getattr(r, "series", None) is not None}
+
+    def extreme(keys, f):
+        vals = {s: f([float(f(np.asarray(ser[k], float))) for k in keys if k in ser]) for s, ser in runs.items()
+                if any(k in ser for k in keys)}
+        return vals
+
+    lines = ["- **No static friction above the running friction at break-away.** The hydraulic motor and its load "
+             "would need a little more pressure to start from rest, at each of the cycle's starts and for every "
+             "strategy alike (they share the motor and the load): no first-order effect on the differences."]
+    low = extreme(("pump_pressure", "motor_pressure"), min)
+    if low:
+        s_low = min(low, key=low.get)
+        where = ("no line falls below vacuum (-1.013 bar gauge) in these runs, so it does not act here"
+                 if low[s_low] > -1.013e5 else
+                 "the lines fall below vacuum (-1.013 bar gauge) in " + _join(
+                     f"({s})" for s, v in low.items() if v <= -1.013e5) + ", where the model overstates the "
+                 "braking torque a little")
+        lines.append(f"- **No cavitation.** The make-up valves' orifice law lets a line fall below absolute vacuum "
+                     f"when the motor is overrun; the lowest line pressure here is {low[s_low] * BAR:.2f} bar, in "
+                     f"({s_low}): {where}.")
+    fast = extreme(("motor_speed",), max)
+    if fast:
+        lines.append("- **Nothing limits the motor's speed.** The speed loops hold it to the demand; the fastest "
+                     "run reaches " + f"{max(fast.values()):.0f} rad/s, every strategy within "
+                     f"{max(fast.values()) - min(fast.values()):.1f} rad/s of it: no effect on the differences.")
+    torque = extreme(("pump_shaft_torque",), max)
+    if torque and md_vars is not None and "emotor_rated_power" in md_vars:
+        rated = float(md_vars["emotor_rated_power"].start) / float(md_vars["emotor_rated_speed"].start)
+        over = [s for s, v in torque.items() if v > 1.5 * rated]
+        lines.append(
+            f"- **No electric-motor torque limit.** Above 150 % of its rated torque ({1.5 * rated:.0f} N.m) the "
+            f"motor's loss map is held at its edge and the motor goes on delivering; the pump shaft's largest "
+            f"torque here is {max(torque.values()):.0f} N.m, in ({max(torque, key=torque.get)}): "
+            + ("no run goes beyond the map, so it does not act here." if not over else
+               _join(f"({s})" for s in over) + " go beyond it, where the model understates the motor's losses "
+               "(and a real motor would stall or trip): this pushes against them."))
+    return lines
 
 
 LIMITS = """\
@@ -1056,7 +1106,7 @@ def alternatives_section(rows):
         "The Monte Carlo moves each coefficient around its own default, independently of the others, so it "
         "cannot span a different relation between two units' defaults, and no source fixes these: how much the "
         "gear pumps churn (`gear_pump_viscous`, C_v,g) against the piston pump (`piston_pump_viscous`, C_v,a), "
-        "and how much each slips; nor can it reach an oil warmer than its sampled 32–51 mPa.s. Each alternative below is taken alone, on the cycle (the strategies it touches "
+        "and how much each slips beyond the ranges it draws (the piston pump's 0.3 to 1.3 times its default, the gear pumps' ±30 %); nor can it reach an oil warmer than its sampled 32–51 mPa.s. Each alternative below is taken alone, on the cycle (the strategies it touches "
         "run again, the others' nominal runs are kept):",
         "",
         "| assumption | E_electric (a) − (c) [kJ] | relative to (c) | E_electric (b) − (c) [kJ] | relative to (c) |",
@@ -1234,6 +1284,6 @@ def write(path, M, sweep, figures, context, paper=None, mc=None, md_vars=None, s
     if "dynamics" in figures:
         out += [f"![Sweep: actuator and relief valve time constants]({figures['dynamics']})", ""]
     out += ["## What the model still leaves out, and which way each would push the answer", "",
-            "docs/model.md §13, item by item:", "", left_out(M, series or {}, alternatives), "",
+            "docs/model.md §13, item by item:", "", left_out(M, series or {}, alternatives, md_vars), "",
             "## Limits of this study", "", LIMITS]
     path.write_text("\n".join(out))

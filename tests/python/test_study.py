@@ -604,7 +604,7 @@ def test_report_is_written_with_its_intervals(cluster, tmp_path):
     alt = data["alternatives"]
     assert [r["label"].split(" (")[0] for r in alt] == [
         "nominal coefficients", "the piston pump churns as much as the gear pumps",
-        "the gear pumps churn as little as the piston pump", "the piston pump slips half as much",
+        "the gear pumps churn as little as the piston pump", "the piston pump slips a quarter as much",
         "the gear pumps slip half as much", "warm oil: 26 mPa.s instead of 40"]
     nominal = alt[0]
     assert nominal["a-c"] == pytest.approx(main["a"]["E_electric"] - main["c"]["E_electric"])
