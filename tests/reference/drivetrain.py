@@ -125,10 +125,10 @@ class Drivetrain:
 
     # ---- inputs -----------------------------------------------------------
     def make_inputs(self, d):
-        """(w_m, F_a, F_r, T_b): grade s = road_grade, cos a = 1/sqrt(1+s^2),
+        """(w_m, F_a, F_r, T_b): grade s = road_grade within [-1, 1], cos a = 1/sqrt(1+s^2),
         sin a = s cos a, F_a = m g sin a, F_r = c_r m g cos a;
         T_b = clamp(brake_command, 0, 1) T_bmax."""
-        s = float(d["road_grade"])
+        s = min(max(float(d["road_grade"]), -1.0), 1.0)  # its declared range
         ca = 1.0 / math.sqrt(1.0 + s * s)
         sa = s * ca
         b = min(max(float(d["brake_command"]), 0.0), 1.0)
