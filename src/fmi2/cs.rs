@@ -55,7 +55,9 @@ fn step_failed(inst: &mut Instance, f: StepFailure, t: f64, h: f64) -> Status {
         inst.fail(
             Status::Discard,
             &format!(
-                "fmi2DoStep from t = {t:?} by {h:?}: {} (the integrator reached t = {:?}); the state is kept at t = {:?}",
+                "fmi2DoStep from t = {t:?} by {h:?}: {} (the integrator reached t = {:?}); the state is kept at t = {:?}. \
+                 With inputs coupled to another FMU's outputs, a smaller communication step may keep the coupling \
+                 stable (README, \"Coupling to a drivetrain\")",
                 f.reason,
                 f.time_reached,
                 inst.component.time()
