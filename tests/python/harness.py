@@ -173,7 +173,7 @@ def drivetrain_scenario_names():
 
 _TRANSMISSION_LOSSES = ["E_load", "E_relief", "E_valve", "E_leakage", "E_friction"]
 _TRANSMISSION_CLAMPS = [("valve_opening", 1.5, 1.0), ("valve_opening", 1.7, 1.0), ("valve_opening", -0.2, 0.0),
-                        ("pump_speed", -10.0, 0.0), ("pump_speed", 1475.0, 630.0), ("load_torque", -5.0, 0.0)]
+                        ("pump_speed", -10.0, 0.0), ("load_torque", -5.0, 0.0)]
 # The line, motor, relief and valve parameters both transmissions have.
 _TRANSMISSION_BAD = [
     ("pump_line_volume", 0.0), ("motor_line_volume", -1e-6), ("bulk_modulus", 0.0), ("bulk_modulus", -1.0),

@@ -211,7 +211,6 @@ INPUT_NAMES = ["pump1_on", "pump2_on", "pump3_on", "pump4_on",
 # inputs a scenario may leave out (the shaft port's external_torque,
 # start 0, docs/model.md §5; the scenarios written before the shaft port have none)
 INPUT_DEFAULTS = {"external_torque": 0.0}
-PUMP_SPEED_MAX = 630.0  # rad/s, the declared maximum of pump_speed (docs/model.md §14)
 
 # The variable-displacement pump (docs/HydrostaticTransmission.md): no
 # pump1..4_displacement, no switching_time_constant; max_displacement =
@@ -540,7 +539,7 @@ class Model:
         # Inputs beyond their declared ranges (docs/model.md §14) act at
         # the bound, as an FMU clamps them.
         u = min(max(float(d["valve_opening"]), 0.0), 1.0)
-        wp = min(max(float(d["pump_speed"]), 0.0), PUMP_SPEED_MAX)
+        wp = max(float(d["pump_speed"]), 0.0)
         return (s, wp, u, max(float(d["load_torque"]), 0.0),
                 float(d.get("external_torque", 0.0)))
 
