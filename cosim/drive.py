@@ -20,6 +20,7 @@ writes to DIR (default out/drivetrain):
 """
 
 import argparse
+import functools
 import json
 import math
 import pathlib
@@ -154,10 +155,15 @@ def convergence(steps, variants, tolerance=1e-8):
 INERTIA_FRACTIONS = (1.0, 0.25)
 
 
-def default_of(fmu, name):
+@functools.lru_cache(maxsize=None)
+def _start_values(fmu):
     from fmpy import read_model_description
     md = read_model_description(str(FMUS / fmu))
-    return next(float(v.start) for v in md.modelVariables if v.name == name)
+    return {v.name: v.start for v in md.modelVariables if v.start is not None}
+
+
+def default_of(fmu, name):
+    return float(_start_values(fmu)[name])
 
 
 def default_motor_inertia():
