@@ -80,13 +80,34 @@ def fmpy_parameter_set():
         for comp, values in system.parameters.items() for name, value in values.items()])
 
 
-def open_loop():
-    """The transmission and the drivetrain of tests/coupled_scenarios.json,
-    their inputs scheduled: (system, schedule, t_stop)."""
-    sc = json.loads((ROOT / "tests" / "coupled_scenarios.json").read_text())["scenarios"][0]
-    system = System({"t": FMUS / "DigitalHydrostaticTransmission.fmu", "d": FMUS / "Drivetrain.fmu"},
+OPEN_LOOP = "coupled_open_loop"
+# The drivetrain's parameters (docs/Drivetrain.md), which a coupled
+# scenario's "parameters" may name beside the transmission's.
+DRIVETRAIN_PARAMETERS = ("shaft_stiffness", "shaft_damping", "gear_ratio", "gear_efficiency", "wheel_radius",
+                         "vehicle_mass", "wheel_inertia", "rolling_resistance", "brake_torque_max",
+                         "initial_vehicle_speed")
+TRANSMISSIONS = {"DigitalHydrostaticTransmission": "DigitalHydrostaticTransmission.fmu",
+                 "HydrostaticTransmission": "HydrostaticTransmission.fmu"}
+
+
+def coupled_scenarios():
+    return json.loads((ROOT / "tests" / "coupled_scenarios.json").read_text())["scenarios"]
+
+
+def open_loop(name=OPEN_LOOP):
+    """The transmission and the drivetrain of the scenario `name` of
+    tests/coupled_scenarios.json (the digital transmission unless its
+    "transmission" names the other), their inputs scheduled:
+    (system, schedule, t_stop)."""
+    found = [s for s in coupled_scenarios() if s["name"] == name]
+    if not found:
+        raise ValueError(f"no coupled scenario {name!r} (known: {', '.join(s['name'] for s in coupled_scenarios())})")
+    sc = found[0]
+    fmu = TRANSMISSIONS[sc.get("transmission", "DigitalHydrostaticTransmission")]
+    system = System({"t": FMUS / fmu, "d": FMUS / "Drivetrain.fmu"},
                     [("t.motor_speed", "d.motor_speed"), ("d.torque_on_motor", "t.external_torque")],
-                    {"t": dict(sc["parameters"])})
+                    {"t": {k: v for k, v in sc["parameters"].items() if k not in DRIVETRAIN_PARAMETERS},
+                     "d": {k: v for k, v in sc["parameters"].items() if k in DRIVETRAIN_PARAMETERS}})
     sched = {"t": [], "d": []}
     for t, values in [(0.0, sc["inputs"])] + [(c["t"], c["inputs"]) for c in sc["changes"]]:
         for side, keep in (("d", True), ("t", False)):
@@ -96,8 +117,8 @@ def open_loop():
     return system, sched, sc["t_stop"]
 
 
-def reference():
-    path = ROOT / "tests" / "reference" / "coupled_open_loop.csv"
+def reference(name=OPEN_LOOP):
+    path = ROOT / "tests" / "reference" / f"{name}.csv"
     data = np.genfromtxt(path, delimiter=",", names=True, deletechars="")
     return {n: data[n] for n in data.dtype.names}
 
@@ -124,8 +145,8 @@ def errors(res, ref, step):
     return out
 
 
-def run_open_loop(step, method, extrapolate, tolerance=None):
-    system, sched, t_stop = open_loop()
+def run_open_loop(step, method, extrapolate, tolerance=None, name=OPEN_LOOP):
+    system, sched, t_stop = open_loop(name)
     res = simulate(system, t_stop, step, method=method, extrapolate=extrapolate, order=["t", "d"],
                    schedule=sched, record=COMPARED, tolerance=tolerance)
     return res, t_stop
@@ -146,6 +167,32 @@ def convergence(steps, variants, tolerance=1e-8):
             print(f"  h = {step:g} s, {method}{' + extrapolation' if ex else ''}: "
                   + (f"worst {row['worst']:.2e}" if res.failed is None else f"failed ({res.failed[:80]})"),
                   flush=True)
+    return rows
+
+
+def other_scenarios(steps, variants, tolerance=1e-8):
+    """The coupled scenarios other than the open-loop drive (the motor's
+    stiction under a load with every loss model on, the traditional
+    transmission), each against its own monolithic reference:
+    [{"name", "step", "method", "extrapolate", "failed", "worst", "which"}]."""
+    rows = []
+    for sc in coupled_scenarios():
+        if sc["name"] == OPEN_LOOP:
+            continue
+        ref = reference(sc["name"])
+        for step in steps:
+            for method, ex in variants:
+                res, _ = run_open_loop(step, method, ex, tolerance, sc["name"])
+                row = {"name": sc["name"], "step": step, "method": method, "extrapolate": ex,
+                       "failed": res.failed}
+                if res.failed is None:
+                    e = errors(res.values, ref, step)
+                    row["which"] = max(e, key=e.get)
+                    row["worst"] = e[row["which"]]
+                rows.append(row)
+                print(f"  {sc['name']}, h = {step:g} s, {label(method, ex)}: "
+                      + (f"worst {row['worst']:.2e} ({row['which']})" if res.failed is None
+                         else f"failed ({res.failed[:80]})"), flush=True)
     return rows
 
 
@@ -238,7 +285,7 @@ def label(method, ex):
     return ("Jacobi" if method == "jacobi" else "Gauss-Seidel") + (" + extrapolation" if ex else "")
 
 
-def write_convergence(rows, out, tolerance, limits=None):
+def write_convergence(rows, out, tolerance, limits=None, others=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -298,6 +345,28 @@ def write_convergence(rows, out, tolerance, limits=None):
                       f"{max(ratios):.1f}, not by the 2 that sqrt(k / I) alone would give: the shaft damper's "
                       "rate c / I, which goes with 1 / I, is as large as the spring's frequency sqrt(k / I) "
                       "(README, \"Coupling to a drivetrain\", gives a step that holds for both)."]
+    if others:
+        names = list(dict.fromkeys(r["name"] for r in others))
+        steps_o = sorted({r["step"] for r in others}, reverse=True)
+        about = {s["name"]: s["description"] for s in coupled_scenarios()}
+        lines += ["", "## The other coupled scenarios", "",
+                  "Each against its own monolithic reference (tests/reference/<name>.csv, made as the one "
+                  "above), the same error measure (the worst output in brackets):", ""]
+        lines += [f"- `{n}`: {about[n]}" for n in names]
+        lines += ["", "| scenario | step (s) | " + " | ".join(label(m, e) for m, e in VARIANTS) + " |",
+                  "| --- | --- | " + " | ".join("---" for _ in VARIANTS) + " |"]
+        for n in names:
+            for st in steps_o:
+                cells = []
+                for m, e in VARIANTS:
+                    r = next((r for r in others if r["name"] == n and r["step"] == st and r["method"] == m
+                              and r["extrapolate"] == e), None)
+                    cells.append("-" if r is None else "failed" if r["failed"]
+                                 else f"{r['worst']:.1e} ({r['which']})")
+                lines.append(f"| {n} | {st:g} | " + " | ".join(cells) + " |")
+        lines += ["", "Their largest errors come in the few milliseconds after a step of the inputs or a "
+                  "break-away, where the coupled torque changes fastest (the motor line's collapse when the "
+                  "pumps stop, the restart on a grade)."]
     lines += ["", "![The worst error against the communication step](coupling.png)"]
     (out / "coupling.md").write_text("\n".join(lines) + "\n")
 
@@ -429,7 +498,10 @@ def main(argv=None):
             (out / "stability.json").write_text(json.dumps(
                 [{"method": m, "extrapolate": e, "inertia_fraction": f, "stable": lo, "unstable": hi}
                  for (m, e), v in limits.items() for f, lo, hi in v], indent=1) + "\n")
-        write_convergence(rows, out, tol, limits)
+        print("the other coupled scenarios:", flush=True)
+        others = other_scenarios([1e-3, 5e-4], VARIANTS, tol)
+        (out / "others.json").write_text(json.dumps(others, indent=1) + "\n")
+        write_convergence(rows, out, tol, limits, others)
     print(f"wrote {out}/drive.csv, drive.png" + ("" if a.no_convergence else ", coupling.md, coupling.png"))
 
 

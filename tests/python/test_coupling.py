@@ -3,6 +3,7 @@ project's own master (cosim.master) against the monolithic reference of the
 transmission and the drivetrain as one ODE (tests/reference/drivetrain.py,
 tests/reference/coupled_open_loop.csv)."""
 
+import json
 import math
 import xml.etree.ElementTree as ET
 
@@ -112,6 +113,43 @@ def test_the_own_master_matches_the_monolithic_reference_at_1_ms(method, extrapo
     bound = BOUND_1MS[(method, extrapolate)]
     assert max(errs.values()) < bound, errs
     assert res.fmu_seconds > 0 and res.master_seconds > 0
+
+
+# The other coupled scenarios (tests/coupled_scenarios.json), each against
+# its own monolithic reference at 1 ms, with input extrapolation (measured:
+# coupled_loaded_losses 1.0e-3 and 3.7e-3, coupled_traditional 4.2e-4 and
+# 1.3e-3, Gauss-Seidel and Jacobi; docs/coupling.md), and the events each
+# was made to cover, taken from the reference's own event list.
+OTHER_SCENARIOS = {
+    "coupled_loaded_losses": ({("gauss-seidel", True): 2e-3, ("jacobi", True): 6e-3},
+                              {"stick", "breakaway", "breakaway_backward", "wheel_reverse_backward",
+                               "makeup_s_on", "wheel_stick"}),
+    "coupled_traditional": ({("gauss-seidel", True): 1e-3, ("jacobi", True): 3e-3},
+                            {"makeup_s_on", "wheel_stick", "wheel_breakaway", "stick", "breakaway"}),
+}
+
+
+@pytest.mark.parametrize("name", list(OTHER_SCENARIOS))
+def test_the_other_coupled_scenarios_match_their_monolithic_references(name):
+    """The motor's stiction under a Coulomb load with every loss model on,
+    and the traditional transmission: each co-simulated at 1 ms within its
+    bound, and with Gauss-Seidel at least twice as close at 0.5 ms (second
+    order with extrapolation)."""
+    bounds, kinds = OTHER_SCENARIOS[name]
+    events = json.loads((harness.ROOT / "tests" / "reference" / "coupled_events.json").read_text())[name]
+    assert kinds <= {e["kind"] for e in events}, "the scenario no longer covers what it was made for"
+    ref = drive.reference(name)
+    worst_at = {}
+    for (method, ex), bound in bounds.items():
+        res, _ = drive.run_open_loop(1e-3, method, ex, name=name)
+        assert res.failed is None, res.failed
+        errs = drive.errors(res.values, ref, 1e-3)
+        assert max(errs.values()) < bound, (method, errs)
+        worst_at[method] = max(errs.values())
+    res, _ = drive.run_open_loop(5e-4, "gauss-seidel", True, name=name)
+    assert res.failed is None, res.failed
+    finer = max(drive.errors(res.values, ref, 5e-4).values())
+    assert finer < 0.5 * worst_at["gauss-seidel"], (finer, worst_at)
 
 
 def worst(step, method, extrapolate):

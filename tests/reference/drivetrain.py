@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Independent reference implementation (test oracle) of the drivetrain of
-docs/Drivetrain.md, alone and coupled to the digital transmission of
-docs/model.md as ONE ODE (tau_e = -T_s substituted exactly, motor_speed =
+docs/Drivetrain.md, alone and coupled to a transmission of docs/model.md
+(the digital one, or the traditional one where a scenario's
+"transmission" names HydrostaticTransmission) as ONE ODE (tau_e = -T_s substituted exactly, motor_speed =
 w_s).
 
 Written from docs/Drivetrain.md and docs/model.md only; it
@@ -391,15 +392,18 @@ class Drivetrain:
 
 
 class Coupled:
-    """The digital transmission (docs/model.md) with the drivetrain on its
+    """A transmission (docs/model.md; the digital one unless the scenario's
+    "transmission" names HydrostaticTransmission) with the drivetrain on its
     shaft port, one ODE: tau_e = -T_s, w_m = w_s (docs/Drivetrain.md
     "Causality")."""
     kind = "Coupled"
 
-    def __init__(self, params):
+    def __init__(self, params, transmission=ref.DIGITAL):
+        if transmission not in (ref.DIGITAL, ref.HST):
+            raise ValueError("transmission must be %s or %s, not %r" % (ref.DIGITAL, ref.HST, transmission))
         pt = {k: v for k, v in params.items() if k not in DT_DEFAULTS}
         pd = {k: v for k, v in params.items() if k in DT_DEFAULTS}
-        self.t = ref.Model(pt, ref.DIGITAL, shaft_port=True)
+        self.t = ref.Model(pt, transmission, shaft_port=True)
         self.d = Drivetrain(pd, offset=self.t.nx)
         self.nt = self.t.nx
         self.nx = self.t.nx + self.d.nx
@@ -557,7 +561,7 @@ def system_of(scn):
     if scn.get("model") == "Drivetrain":
         return Drivetrain(scn.get("parameters", {}))
     if scn.get("model") == "Coupled":
-        return Coupled(scn.get("parameters", {}))
+        return Coupled(scn.get("parameters", {}), scn.get("transmission", ref.DIGITAL))
     raise ValueError("scenario %r: model must be Drivetrain or Coupled" % scn["name"])
 
 
@@ -651,8 +655,9 @@ def check():
           % worst)
     # coupled: Jacobian and the overall power balance
     worst = 0.0
-    for params in ({}, {"motor_losses": True, "relief_opening_lag": True}):
-        m = Coupled(params)
+    for kind, params in ((ref.DIGITAL, {}), (ref.DIGITAL, {"motor_losses": True, "relief_opening_lag": True}),
+                         (ref.HST, {"pump_losses": True, "motor_losses": True})):
+        m = Coupled(params, kind)
         nt = m.nt
         for trial in range(6):
             x = np.zeros(m.nx)
@@ -662,11 +667,12 @@ def check():
                 x[ref.PS] += 137.0
             x[W] = rng.uniform(-150, 150)
             x[ref.QZ] = rng.uniform(0, 1e-3)
-            x[ref.Y0:ref.Y0 + 4] = rng.uniform(0, 1, 4)
+            x[ref.Y0:ref.Y0 + m.t.ny] = rng.uniform(0, 1, m.t.ny)
             x[nt + TH] = rng.uniform(-0.5, 0.5)
             x[nt + WW] = rng.uniform(-8, 8)
-            inp = m.make_inputs({"pump1_on": True, "pump2_on": False, "pump3_on": True,
-                                 "pump4_on": True, "pump_speed": rng.uniform(0, 160),
+            command = ({"displacement_command": rng.uniform(0, 1)} if kind == ref.HST else
+                       {"pump1_on": True, "pump2_on": False, "pump3_on": True, "pump4_on": True})
+            inp = m.make_inputs({**command, "pump_speed": rng.uniform(0, 160),
                                  "valve_opening": rng.uniform(0, 1),
                                  "load_torque": rng.uniform(0, 60),
                                  "road_grade": rng.uniform(-0.3, 0.3),
@@ -687,7 +693,7 @@ def check():
                     worst = max(worst, e)
                     if e > 1e-6:
                         ok = False
-                        print("coupled Jacobian mismatch %s modes %s at %s" % (params, modes, where))
+                        print("coupled Jacobian mismatch %s %s modes %s at %s" % (kind, params, modes, where))
                     f = m.rhs(0, x, inp, modes)
                     xs = x.copy()
                     m.fix(xs, modes)
