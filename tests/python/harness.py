@@ -31,6 +31,7 @@ from cosim.driver import Log, callbacks, unique, variables_of  # noqa: E402,F401
 FMU = pathlib.Path(os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu")).resolve()
 SCENARIOS = json.loads((ROOT / "tests" / "scenarios.json").read_text())
 DRIVETRAIN_SCENARIOS = json.loads((ROOT / "tests" / "drivetrain_scenarios.json").read_text())
+RAMP_SCENARIOS = json.loads((ROOT / "tests" / "input_ramp_scenarios.json").read_text())
 REFERENCE = ROOT / "tests" / "reference"
 DIGITAL = "DigitalHydrostaticTransmission"
 HST = "HydrostaticTransmission"
@@ -156,6 +157,18 @@ def scenario(name):
 
 def scenario_names():
     return [s["name"] for s in SCENARIOS["scenarios"]]
+
+
+def ramp_scenario(name):
+    """A scenario of tests/input_ramp_scenarios.json (ramps linear in time)."""
+    for s in RAMP_SCENARIOS["scenarios"]:
+        if s["name"] == name:
+            return s
+    raise KeyError(name)
+
+
+def ramp_scenario_names():
+    return [s["name"] for s in RAMP_SCENARIOS["scenarios"]]
 
 
 def drivetrain_scenario(name):
@@ -511,6 +524,75 @@ def simulate(sc, outputs, dt=1e-3, tolerance=None, fmu=None, steps_per_point=1, 
     return res
 
 
+def _ramp_at(r, t):
+    """A linear ramp's value at t in [t0, t1] (the reference's expression)."""
+    return r["from"] + (r["to"] - r["from"]) * (t - r["t0"]) / (r["t1"] - r["t0"])
+
+
+def simulate_ramped(sc, outputs, dt=1e-3, rates=True, fmu=None):
+    """Run a scenario of tests/input_ramp_scenarios.json in Co-Simulation
+    with communication steps dt, returning {name: array} on the grid k*dt.
+    At each communication point every ramp inside [t0, t1] gets its value
+    there and, with `rates`, its slope by fmi2SetRealInputDerivatives for
+    the step that follows (none once t1 is reached); without `rates` the
+    values are held over each step. dt must divide the ramps' t0 and t1."""
+    ramps = sc["ramps"]
+    for r in ramps:
+        for key in ("t0", "t1"):
+            if abs(r[key] / dt - round(r[key] / dt)) > 1e-9:
+                raise ValueError(f"dt = {dt:g} s does not divide the ramp's {key} = {r[key]:g} s")
+    inst = Instance(fmu or fmu_for(sc))
+    f = inst.fmu
+    inst.initialize(sc["parameters"], sc["inputs"], tolerance=None)
+    vrs = [inst.vr(o) for o in outputs]
+    n = int(round(sc["t_stop"] / dt))
+    out = np.empty((n + 1, len(outputs)))
+    for k in range(n + 1):
+        t = k * dt
+        values, slopes = {}, {}
+        for r in ramps:
+            if r["t0"] <= t + 1e-12 and t <= r["t1"] + 1e-12:
+                tk = min(max(t, r["t0"]), r["t1"])
+                values[r["input"]] = r["to"] if abs(tk - r["t1"]) < 1e-12 else _ramp_at(r, tk)
+                if rates and t < r["t1"] - 1e-12:
+                    slopes[r["input"]] = (r["to"] - r["from"]) / (r["t1"] - r["t0"])
+        if values:
+            inst.set(values)
+        if slopes:
+            f.setRealInputDerivatives([inst.vr(v) for v in slopes], [1] * len(slopes), list(slopes.values()))
+        out[k] = f.getReal(vrs)
+        if k < n:
+            f.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+    inst.free()
+    res = {o: out[:, i] for i, o in enumerate(outputs)}
+    res["time"] = np.arange(n + 1) * dt
+    return res
+
+
+def ramp_input_table(sc, fmu):
+    """A scenario of tests/input_ramp_scenarios.json as an fmpy input
+    signal: a row at each ramp's ends and none repeated, so that fmpy
+    interpolates every Real input linearly (its ramps do not overlap)."""
+    inputs = {name: v for name, v in variables_of(fmu).items() if v.causality == "input"}
+    cur = {
+        name: (str(v.start).lower() in ("true", "1")) if v.type == "Boolean" else float(v.start)
+        for name, v in inputs.items()
+    }
+    cur.update(sc["inputs"])
+    rows = [(0.0, dict(cur))]
+    for r in sorted(sc["ramps"], key=lambda r: r["t0"]):
+        if rows[-1][0] < r["t0"]:
+            rows.append((r["t0"], dict(cur)))
+        cur[r["input"]] = r["to"]
+        rows.append((r["t1"], dict(cur)))
+    rows.append((sc["t_stop"], dict(cur)))
+    names = list(inputs)
+    dtype = [("time", np.float64)] + [
+        (name, np.bool_ if inputs[name].type == "Boolean" else np.float64) for name in names
+    ]
+    return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
+
+
 def save_trace(res, outputs, name):
     """Writes a Co-Simulation result to DHT_TRACES/`name`.csv, if that is
     set, for the second importer (tests/fmi_import), which must agree."""
@@ -551,9 +633,11 @@ def input_table(sc, dt, fmu):
     return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
 
 
-def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=None):
+def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=None, table=None):
     """Run scenario `sc` as Model Exchange with fmpy's CVode; outputs
-    interpolated onto the grid k*dt (the post-event value at event times)."""
+    interpolated onto the grid k*dt (the post-event value at event times).
+    `table`: the input signal (default: the scenario's inputs held
+    piecewise constant, input_table)."""
     from fmpy import simulate_fmu
 
     fmu = fmu or fmu_for(sc)
@@ -561,7 +645,7 @@ def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=None):
     res = simulate_fmu(
         str(fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=rtol,
         stop_time=sc["t_stop"], output_interval=dt, start_values=dict(sc["parameters"]),
-        input=input_table(sc, dt, fmu), output=outputs,
+        input=input_table(sc, dt, fmu) if table is None else table, output=outputs,
     )
     t = res["time"]
     grid = np.arange(n + 1) * dt

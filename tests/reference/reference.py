@@ -7,7 +7,9 @@ docs/model.md §8 (HydrostaticTransmission).  A scenario's optional "model"
 field selects the model (default DigitalHydrostaticTransmission).
 
 Written from the physics contract (version 2, restated in docs/model.md),
-docs/HydrostaticTransmission.md and tests/scenarios.json only; it shares no
+docs/HydrostaticTransmission.md, tests/scenarios.json and
+tests/input_ramp_scenarios.json (ramps linear in time rather than held
+between their samples; class LinearRamps) only; it shares no
 code with the Rust FMUs.  tests/reference/drivetrain.py builds on it (the
 drivetrain of docs/Drivetrain.md, alone and coupled to the shaft port).
 
@@ -138,6 +140,11 @@ from scipy.integrate import solve_ivp
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCENARIOS = os.path.join(HERE, "..", "scenarios.json")
+# Scenarios whose ramps are linear in time ("linear_ramps": an importer
+# passes their slopes by fmi2SetRealInputDerivatives): their own file, so
+# that the tests that feed every scenario of scenarios.json as a staircase
+# do not meet them.
+RAMP_SCENARIOS = os.path.join(HERE, "..", "input_ramp_scenarios.json")
 EPS = np.finfo(float).eps
 
 # --------------------------------------------------------------------------
@@ -1188,9 +1195,87 @@ def peak_events(model, inp, modes):
     return evs
 
 
+class LinearRamps:
+    """A system whose ramped inputs are linear in time between their
+    samples (a scenario of tests/input_ramp_scenarios.json: an importer
+    passes each ramp's slope by fmi2SetRealInputDerivatives, or interpolates
+    it), not held from one sample to the next as in tests/scenarios.json.
+
+    It wraps the system: every call that has a time t takes the inputs at
+    t, the ramps' values replaced by from + (to - from) (t - t0) / (t1 - t0)
+    on [t0, t1] (the same expression as the schedule's samples, so at a
+    sample both agree to the bit); the calls without a time (an event's
+    rate, taken just after the right-hand side at the event time) use the
+    time of the last call that had one. The schedule still starts a segment
+    at each sample, which changes nothing but the solver's restarts."""
+
+    def __init__(self, system, ramps):
+        self._s = system
+        self._ramps = [dict(r) for r in ramps]
+        self._d = None
+        self._t = 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._s, name)
+
+    def _at(self, t, inp):
+        self._t = t
+        live = [r for r in self._ramps if r["t0"] <= t <= r["t1"]]
+        if not live or self._d is None:
+            return inp
+        d = dict(self._d)
+        for r in live:
+            d[r["input"]] = r["from"] + (r["to"] - r["from"]) * (t - r["t0"]) / (r["t1"] - r["t0"])
+        return self._s.make_inputs(d)
+
+    def make_inputs(self, d):
+        self._d = dict(d)
+        return self._s.make_inputs(d)
+
+    def rhs(self, t, x, inp, modes):
+        return self._s.rhs(t, x, self._at(t, inp), modes)
+
+    def jac(self, t, x, inp, modes):
+        return self._s.jac(t, x, self._at(t, inp), modes)
+
+    def events_for(self, inp, modes):
+        kinds = self._s.events_for(inp, modes)
+        out = []
+        for i, (kind, fn) in enumerate(kinds):
+            def g(t, x, i=i):
+                return self._s.events_for(self._at(t, inp), modes)[i][1](t, x)
+            g.terminal, g.direction = fn.terminal, fn.direction
+            out.append((kind, g))
+        return out
+
+    def event_g_and_rate(self, kind, x, dx, inp, modes):
+        # the rate along the ramps too: the switching function's change with
+        # the inputs, by a central difference over +-1 us (x held)
+        t = self._t
+        g, gd = self._s.event_g_and_rate(kind, x, dx, self._at(t, inp), modes)
+        h = 1e-6
+        gp = self._s.event_g_and_rate(kind, x, dx, self._at(t + h, inp), modes)[0]
+        gm = self._s.event_g_and_rate(kind, x, dx, self._at(t - h, inp), modes)[0]
+        self._t = t
+        return g, gd + (gp - gm) / (2 * h)
+
+    def apply_forced(self, t, x, inp, modes, forced):
+        return self._s.apply_forced(t, x, self._at(t, inp), modes, forced)
+
+    def settle(self, t, x, inp, modes, forced=None):
+        # (settle's own calls of decide and event_g_and_rate go to the
+        # wrapped system, with these inputs)
+        return self._s.settle(t, x, self._at(t, inp), modes, forced)
+
+    def outputs(self, t, x, inp, modes):
+        return self._s.outputs(t, x, self._at(t, inp), modes)
+
+
 def simulate(scn, dt, rtol=1e-10, sampling="exact", system=None):
     N = int(round(scn["t_stop"] / dt))
     model = system if system is not None else make_system(scn)
+    if scn.get("linear_ramps"):
+        model = LinearRamps(model, scn.get("ramps", []))
     atol = rtol * model.nominal
     check_input_names(scn, model)
     sched = build_schedule(scn, dt, N)
@@ -1463,6 +1548,10 @@ def load_scenarios(path=SCENARIOS):
 
 def run(names, rtol, sampling, write=True, outdir=HERE):
     doc = load_scenarios()
+    ramps = load_scenarios(RAMP_SCENARIOS)
+    if ramps["dt"] != doc["dt"]:
+        raise SystemExit("%s: dt must be that of %s" % (RAMP_SCENARIOS, SCENARIOS))
+    doc = dict(doc, scenarios=doc["scenarios"] + ramps["scenarios"])
     dt = doc["dt"]
     allev = {}
     evpath = os.path.join(outdir, "events.json")
@@ -1724,10 +1813,15 @@ def check():
               % (name, inp[1] * float(np.dot(inp[0], m.q)), x0[PP]))
         if abs(x0[PP] - 1e6) > 1e-3:
             ok = False
-    # every scenario: known model, parameters and input names
-    for scn in doc["scenarios"]:
+    # every scenario: known model, parameters and input names; the linear
+    # ramps' scenarios: ramps that do not overlap (ramp_input_table's rows)
+    for scn in doc["scenarios"] + load_scenarios(RAMP_SCENARIOS)["scenarios"]:
         try:
             check_input_names(scn, make_system(scn))
+            if scn.get("linear_ramps"):
+                spans = sorted((r["t0"], r["t1"]) for r in scn["ramps"])
+                if any(b[0] < a[1] for a, b in zip(spans, spans[1:])):
+                    raise ValueError("its linear ramps overlap")
         except (KeyError, ValueError) as e:
             ok = False
             print("scenario %s: %s" % (scn["name"], e))
@@ -1820,6 +1914,7 @@ def convergence_table(name, scn, dt, sim, columns):
 
 def convergence(names=DEFAULT_CONVERGENCE):
     doc = load_scenarios()
+    doc = dict(doc, scenarios=doc["scenarios"] + load_scenarios(RAMP_SCENARIOS)["scenarios"])
     dt = doc["dt"]
     for name in names:
         scn = next(s for s in doc["scenarios"] if s["name"] == name)
