@@ -123,9 +123,11 @@ pub fn sample(p: &Parameters, m: &Memory, t: f64, v: f64) -> (Outputs, Memory) {
     let code = (q / step).round().clamp(0.0, 15.0) as i32;
     // The brake: a PI law on the overspeed beyond the margin (no margin
     // once the demand is 0, so that the vehicle stops), full while it
-    // holds the vehicle or lets a drive off build pressure.
+    // holds the vehicle or lets a drive off build pressure. The drive only
+    // goes forwards, so rolling backwards beyond the margin is overspeed
+    // too: a vehicle rolling back on a grade is braked, not let go.
     let margin = if d.speed > 0.0 { p.brake_margin } else { 0.0 };
-    let e_b = v - d.speed - margin;
+    let e_b = (v - d.speed - margin).max(-v - margin);
     let brake_law = |i: f64| p.brake_gain * e_b + p.brake_integral_gain * i;
     let (brake, brake_integral) = if stopped || d.releasing {
         (1.0, 0.0)

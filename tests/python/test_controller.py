@@ -141,7 +141,10 @@ def test_the_first_sample_is_taken_when_initialisation_ends():
     o = c.out()
     assert o["flow_demand"] == pytest.approx(kv(p) * p["speed_gain"] * 0.3, rel=1e-12)
     assert o["pump_code"] == round(o["flow_demand"] / level(p)) > 0
-    assert o["brake_command"] == 0.0  # rolling backwards faster than stop_speed: not held
+    # Rolling backwards faster than stop_speed: not held, but braked by the
+    # overspeed law (e_b = -v, its integral after one sample).
+    assert o["brake_command"] == pytest.approx(p["brake_gain"] * 0.3 + p["brake_integral_gain"] * 0.3 * T,
+                                               rel=1e-12)
     c.free()
 
 
@@ -472,6 +475,25 @@ def test_the_brake_is_proportional_to_the_overspeed_beyond_the_margin(x):
         for _ in range(20):
             c.step(T)
             want = min(max(p["brake_gain"] * (v - vs - margin), 0.0), 1.0)
+            assert c.out()["brake_command"] == pytest.approx(want, rel=1e-12, abs=1e-15), (start, x)
+        c.free()
+
+
+@pytest.mark.parametrize("x", [-0.05, 0.1, 0.3, 0.6])
+def test_a_vehicle_rolling_backwards_is_braked(x):
+    """The drive only goes forwards: rolling back by x beyond the margin is
+    overspeed, e_b = -v - m, in the stand and the hold (v* = 0, no margin;
+    v = -stop_speed - x, clear of the hold at rest) and in the climb
+    (v* > 0, margin m)."""
+    p = params(brake_integral_gain=0.0)
+    for start, margin in ((0.5, 0.0), (32.0, 0.0), (12.0, p["brake_margin"])):
+        _, vs, _, _ = demand(p, start)
+        extra = p["stop_speed"] + 0.01 if vs == 0 else 0.0
+        v = -(margin + extra + max(x, 0.0) if vs == 0 else margin + x)
+        c = Controller(start=start, v0=v, brake_integral_gain=0.0)
+        for _ in range(20):
+            c.step(T)
+            want = min(max(p["brake_gain"] * (-v - margin), 0.0), 1.0)
             assert c.out()["brake_command"] == pytest.approx(want, rel=1e-12, abs=1e-15), (start, x)
         c.free()
 
