@@ -55,7 +55,7 @@ impl Log {
     /// Warnings, discards and errors are always reported (they explain a
     /// status); debug messages only for the categories switched on.
     pub fn log(&self, status: Status, category: &str, message: &str) {
-        if status == Status::Ok && !(self.on(category) || self.on("logAll")) {
+        if status == Status::Ok && !self.on(category) {
             return;
         }
         if let Some(sink) = &self.sink {
@@ -70,10 +70,12 @@ impl Log {
     }
 
     pub fn events_enabled(&self) -> bool {
-        self.on("logEvents") || self.on("logAll")
+        self.on("logEvents")
     }
 
-    /// fmi2SetDebugLogging: no categories means all of them.
+    /// fmi2SetDebugLogging: no categories means all of them, and so does
+    /// "logAll": it stands for the others' bits rather than gating them, so
+    /// that one category switched off after all were switched on stays off.
     pub fn set_debug_logging(&mut self, on: bool, categories: &[String]) -> Result<(), String> {
         if categories.is_empty() {
             self.categories = if on { u32::MAX } else { 0 };
@@ -88,11 +90,56 @@ impl Log {
                 )
             })?;
         }
+        if category_bit("logAll").is_some_and(|b| mask & b != 0) {
+            mask = u32::MAX;
+        }
         if on {
             self.categories |= mask;
         } else {
             self.categories &= !mask;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(c: &[&str]) -> Vec<String> {
+        c.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn a_category_switched_off_after_all_were_switched_on_stays_off() {
+        // On at instantiation, by "logAll", or by no categories: switching
+        // one off silences it and no other.
+        let starts: [&dyn Fn(&mut Log); 3] = [
+            &|l| *l = Log::new(None, true),
+            &|l| l.set_debug_logging(true, &names(&["logAll"])).unwrap(),
+            &|l| l.set_debug_logging(true, &[]).unwrap(),
+        ];
+        for start in starts {
+            let mut log = Log::new(None, false);
+            start(&mut log);
+            assert!(log.events_enabled());
+            log.set_debug_logging(false, &names(&["logEvents"])).unwrap();
+            assert!(!log.events_enabled());
+            assert!(log.on("logStatusWarning"));
+            log.set_debug_logging(false, &names(&["logAll"])).unwrap();
+            assert!(!log.on("logStatusWarning"));
+            log.set_debug_logging(true, &names(&["logEvents"])).unwrap();
+            assert!(log.events_enabled() && !log.on("logStatusWarning"));
+        }
+    }
+
+    #[test]
+    fn an_unknown_category_is_refused_and_changes_nothing() {
+        let mut log = Log::new(None, false);
+        log.set_debug_logging(true, &names(&["logEvents"])).unwrap();
+        assert!(log
+            .set_debug_logging(false, &names(&["logEvents", "nonsense"]))
+            .is_err());
+        assert!(log.events_enabled());
     }
 }
