@@ -70,7 +70,10 @@ pub fn demand(p: &Parameters, t: f64) -> Demand {
     }
 }
 
-/// What the parameters must satisfy together: the phases in their order.
+/// What the parameters must satisfy together: the phases in their order,
+/// and each speed ramp ended before the next phase's demand takes over
+/// (else the demand would jump: to cruise at the climb, to 0 at the
+/// restart).
 pub fn check(p: &Parameters) -> Result<(), String> {
     let times = [
         ("t_drive_off", p.t_drive_off),
@@ -84,6 +87,19 @@ pub fn check(p: &Parameters) -> Result<(), String> {
             return Err(format!(
                 "the drive's phases must begin in order: {} = {:?} s is before {} = {:?} s",
                 w[1].0, w[1].1, w[0].0, w[0].1
+            ));
+        }
+    }
+    for (from, t0, next, t1) in [
+        ("t_drive_off", p.t_drive_off, "t_climb", p.t_climb),
+        ("t_stop", p.t_stop, "t_restart", p.t_restart),
+    ] {
+        if t0 + p.ramp_time > t1 {
+            return Err(format!(
+                "the speed ramp from {from} = {t0:?} s must end before {next} = {t1:?} s, \
+                 else the demand would jump there: ramp_time = {:?} s is longer than {:?} s",
+                p.ramp_time,
+                t1 - t0
             ));
         }
     }

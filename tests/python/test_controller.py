@@ -618,3 +618,24 @@ def test_the_phases_must_begin_in_order():
     assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
     assert "must begin in order" in inst.log.text()
     inst.free()
+
+
+@pytest.mark.parametrize("kw", [dict(t_climb=3.5), dict(t_restart=30.5), dict(ramp_time=7.5)])
+def test_a_speed_ramp_must_end_before_the_next_phase(kw):
+    """The drive-off's ramp (1 s + 3 s) before the climb (8 s), the stop's
+    (28 s + 3 s) before the restart (36 s): cut short, the demand would jump
+    (from 0.8 m/s to 0 at the restart, the brake on at 1 m/s)."""
+    from test_fmi_calls import status_of
+    from fmpy.fmi2 import fmi2Error
+    inst = harness.Instance(MODEL.fmu, name="ramps")
+    f = inst.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    inst.set(kw)
+    assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
+    assert "must end before" in inst.log.text()
+    inst.free()
+    # At the limit, accepted.
+    c = Controller(ramp_time=4.0, t_restart=32.0)
+    c.step(T)
+    c.free()
