@@ -37,9 +37,17 @@ pub fn variable_table(t: &VariableTable) -> String {
                 (_, Some(b)) => b.to_string(),
                 _ => "(calculated)".to_owned(),
             };
+            // (An Integer's bounds as integers: "1", not "1.0".)
+            let bound = |m: f64| {
+                if v.var_type == VarType::Integer {
+                    format!("{}", m as i64)
+                } else {
+                    format!("{m:?}")
+                }
+            };
             let min = match (v.min, v.positive) {
-                (Some(m), true) => format!("&gt; {m:?}"),
-                (Some(m), false) => format!("{m:?}"),
+                (Some(m), true) => format!("&gt; {}", bound(m)),
+                (Some(m), false) => bound(m),
                 _ => String::new(),
             };
             let _ = writeln!(
@@ -52,7 +60,7 @@ pub fn variable_table(t: &VariableTable) -> String {
                 escape(v.display_unit.as_deref().unwrap_or("")),
                 start,
                 min,
-                v.max.map(|m| format!("{m:?}")).unwrap_or_default(),
+                v.max.map(bound).unwrap_or_default(),
                 escape(&v.description)
             );
         }
