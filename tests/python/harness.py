@@ -147,12 +147,16 @@ class Model:
         return self.id
 
 
-def scenario(name):
-    """A scenario of tests/scenarios.json (the transmissions')."""
-    for s in SCENARIOS["scenarios"]:
+def _named(doc, name):
+    for s in doc["scenarios"]:
         if s["name"] == name:
             return s
     raise KeyError(name)
+
+
+def scenario(name):
+    """A scenario of tests/scenarios.json (the transmissions')."""
+    return _named(SCENARIOS, name)
 
 
 def scenario_names():
@@ -161,10 +165,7 @@ def scenario_names():
 
 def ramp_scenario(name):
     """A scenario of tests/input_ramp_scenarios.json (ramps linear in time)."""
-    for s in RAMP_SCENARIOS["scenarios"]:
-        if s["name"] == name:
-            return s
-    raise KeyError(name)
+    return _named(RAMP_SCENARIOS, name)
 
 
 def ramp_scenario_names():
@@ -174,10 +175,7 @@ def ramp_scenario_names():
 def drivetrain_scenario(name):
     """A scenario of tests/drivetrain_scenarios.json; its reference trace
     is drivetrain_<name>."""
-    for s in DRIVETRAIN_SCENARIOS["scenarios"]:
-        if s["name"] == name:
-            return s
-    raise KeyError(name)
+    return _named(DRIVETRAIN_SCENARIOS, name)
 
 
 def drivetrain_scenario_names():
@@ -569,16 +567,32 @@ def simulate_ramped(sc, outputs, dt=1e-3, rates=True, fmu=None):
     return res
 
 
-def ramp_input_table(sc, fmu):
-    """A scenario of tests/input_ramp_scenarios.json as an fmpy input
-    signal: a row at each ramp's ends and none repeated, so that fmpy
-    interpolates every Real input linearly (its ramps do not overlap)."""
+def _inputs_at_start(sc, fmu):
+    """The FMU's inputs ({name: variable}) and their values at the start:
+    the start values, overridden by the scenario's."""
     inputs = {name: v for name, v in variables_of(fmu).items() if v.causality == "input"}
     cur = {
         name: (str(v.start).lower() in ("true", "1")) if v.type == "Boolean" else float(v.start)
         for name, v in inputs.items()
     }
     cur.update(sc["inputs"])
+    return inputs, cur
+
+
+def _signal(inputs, rows):
+    """Rows (t, {input: value}) as the structured array fmpy takes."""
+    names = list(inputs)
+    dtype = [("time", np.float64)] + [
+        (name, np.bool_ if inputs[name].type == "Boolean" else np.float64) for name in names
+    ]
+    return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
+
+
+def ramp_input_table(sc, fmu):
+    """A scenario of tests/input_ramp_scenarios.json as an fmpy input
+    signal: a row at each ramp's ends and none repeated, so that fmpy
+    interpolates every Real input linearly (its ramps do not overlap)."""
+    inputs, cur = _inputs_at_start(sc, fmu)
     rows = [(0.0, dict(cur))]
     for r in sorted(sc["ramps"], key=lambda r: r["t0"]):
         if rows[-1][0] < r["t0"]:
@@ -586,11 +600,7 @@ def ramp_input_table(sc, fmu):
         cur[r["input"]] = r["to"]
         rows.append((r["t1"], dict(cur)))
     rows.append((sc["t_stop"], dict(cur)))
-    names = list(inputs)
-    dtype = [("time", np.float64)] + [
-        (name, np.bool_ if inputs[name].type == "Boolean" else np.float64) for name in names
-    ]
-    return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
+    return _signal(inputs, rows)
 
 
 def save_trace(res, outputs, name):
@@ -611,12 +621,7 @@ def input_table(sc, dt, fmu):
     each change a pair of rows at the same time (a discontinuity, so fmpy
     makes it a time event and holds the value over the following interval)."""
     n, sched = input_schedule(sc, dt)
-    inputs = {name: v for name, v in variables_of(fmu).items() if v.causality == "input"}
-    cur = {
-        name: (str(v.start).lower() in ("true", "1")) if v.type == "Boolean" else float(v.start)
-        for name, v in inputs.items()
-    }
-    cur.update(sc["inputs"])
+    inputs, cur = _inputs_at_start(sc, fmu)
     rows = [(0.0, dict(cur))]
     for k in sorted(k for k in sched if k > 0):
         t = k * dt
@@ -624,13 +629,9 @@ def input_table(sc, dt, fmu):
         cur.update(sched[k])
         rows.append((t, dict(cur)))
     rows.append((n * dt, dict(cur)))
-    names = list(inputs)
-    dtype = [("time", np.float64)] + [
-        (name, np.bool_ if inputs[name].type == "Boolean" else np.float64) for name in names
-    ]
     if 0 in sched:
         rows[0][1].update(sched[0])
-    return np.array([(t,) + tuple(v[name] for name in names) for t, v in rows], dtype=dtype)
+    return _signal(inputs, rows)
 
 
 def simulate_me(sc, outputs, dt=1e-3, rtol=1e-8, fmu=None, table=None):
