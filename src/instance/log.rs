@@ -123,7 +123,8 @@ mod tests {
             let mut log = Log::new(None, false);
             start(&mut log);
             assert!(log.events_enabled());
-            log.set_debug_logging(false, &names(&["logEvents"])).unwrap();
+            log.set_debug_logging(false, &names(&["logEvents"]))
+                .unwrap();
             assert!(!log.events_enabled());
             assert!(log.on("logStatusWarning"));
             log.set_debug_logging(false, &names(&["logAll"])).unwrap();
