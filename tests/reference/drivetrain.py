@@ -2,8 +2,8 @@
 """Independent reference implementation (test oracle) of the drivetrain of
 docs/Drivetrain.md, alone and coupled to a transmission of docs/model.md
 (the digital one, or the traditional one where a scenario's
-"transmission" names HydrostaticTransmission) as ONE ODE (tau_e = -T_s substituted exactly, motor_speed =
-w_s).
+"transmission" names HydrostaticTransmission) as ONE ODE (tau_e = -T_s
+substituted exactly, motor_speed = w_s).
 
 Written from docs/Drivetrain.md and docs/model.md only; it
 shares no code with the Rust FMUs.  It reuses reference.py's transmission

@@ -1546,12 +1546,18 @@ def load_scenarios(path=SCENARIOS):
         return json.load(fh)
 
 
-def run(names, rtol, sampling, write=True, outdir=HERE):
+def all_scenarios():
+    """tests/scenarios.json with tests/input_ramp_scenarios.json's scenarios
+    appended (both on the same grid)."""
     doc = load_scenarios()
     ramps = load_scenarios(RAMP_SCENARIOS)
     if ramps["dt"] != doc["dt"]:
         raise SystemExit("%s: dt must be that of %s" % (RAMP_SCENARIOS, SCENARIOS))
-    doc = dict(doc, scenarios=doc["scenarios"] + ramps["scenarios"])
+    return dict(doc, scenarios=doc["scenarios"] + ramps["scenarios"])
+
+
+def run(names, rtol, sampling, write=True, outdir=HERE):
+    doc = all_scenarios()
     dt = doc["dt"]
     allev = {}
     evpath = os.path.join(outdir, "events.json")
@@ -1815,7 +1821,7 @@ def check():
             ok = False
     # every scenario: known model, parameters and input names; the linear
     # ramps' scenarios: ramps that do not overlap (ramp_input_table's rows)
-    for scn in doc["scenarios"] + load_scenarios(RAMP_SCENARIOS)["scenarios"]:
+    for scn in all_scenarios()["scenarios"]:
         try:
             check_input_names(scn, make_system(scn))
             if scn.get("linear_ramps"):
@@ -1913,8 +1919,7 @@ def convergence_table(name, scn, dt, sim, columns):
 
 
 def convergence(names=DEFAULT_CONVERGENCE):
-    doc = load_scenarios()
-    doc = dict(doc, scenarios=doc["scenarios"] + load_scenarios(RAMP_SCENARIOS)["scenarios"])
+    doc = all_scenarios()
     dt = doc["dt"]
     for name in names:
         scn = next(s for s in doc["scenarios"] if s["name"] == name)
