@@ -483,8 +483,8 @@ def test_the_brake_is_proportional_to_the_overspeed_beyond_the_margin(x):
 def test_a_vehicle_rolling_backwards_is_braked(x):
     """The drive only goes forwards: rolling back by x beyond the margin is
     overspeed, e_b = -v - m, in the stand and the hold (v* = 0, no margin;
-    v = -stop_speed - x, clear of the hold at rest) and in the climb
-    (v* > 0, margin m)."""
+    v = -(stop_speed + 0.01 + max(x, 0)), clear of the hold at rest) and in
+    the climb (v* > 0, margin m; v = -(m + x), so x < 0 is not braked)."""
     p = params(brake_integral_gain=0.0)
     for start, margin in ((0.5, 0.0), (32.0, 0.0), (12.0, p["brake_margin"])):
         _, vs, _, _ = demand(p, start)
