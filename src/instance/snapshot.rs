@@ -10,7 +10,7 @@ use crate::variables::MODELS;
 
 pub const MAGIC: &[u8; 8] = b"DHTSTATE";
 /// Bump whenever `Snapshot` (or anything in it) changes shape.
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 
 fn fnv1a_64(data: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf29ce484222325;

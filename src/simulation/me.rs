@@ -4,6 +4,7 @@
 //! model's extra states (as the variable table lists them).
 
 use super::Simulation;
+use super::MAX_RATES;
 use crate::instance::values::in_declared_range;
 use crate::instance::values::Values;
 use crate::instance::EventUpdate;
@@ -177,6 +178,9 @@ where
             switched[k] = true;
         }
         self.modes = self.model.mode();
+        // The next step's reference; an input set in event mode jumped
+        // here, so it is no drift.
+        self.accept(false);
         self.settled = Some(super::Settled {
             time: self.time,
             x: self.x,
@@ -214,6 +218,7 @@ where
         if self.initialized && &self.pending != self.model.inputs() {
             return true;
         }
+        self.accept(true);
         let g = self.model.indicators(self.time, &self.x);
         let w = self.model.watch();
         let beyond = |k: usize| w[k].sign() * g[k] > DEADBAND;
@@ -225,14 +230,53 @@ where
         (0..E).any(|k| beyond(k) && crossed(w[k].sign() * g[k], w[k].sign() * rate[k]))
     }
 
-    /// The indicators' rates of change along the state's motion, with the
-    /// inputs as they stand. Over a microsecond, far below the model's time
-    /// constants: the indicators are piecewise affine in the state, with
-    /// kinks (|d|, |T_s|) that a longer step could reach past.
+    /// The indicators' rates of change along the state's motion and the
+    /// Real inputs', each input at its rate over the last accepted step:
+    /// an input the importer drives continuously (a coupled drivetrain's
+    /// torque on the shaft) may be what carries an indicator across, as
+    /// it breaks a stuck shaft away, and held it would leave the
+    /// direction to the states' noise. Over a microsecond, far below the
+    /// model's time constants: the indicators are piecewise affine in the
+    /// state, with kinks (|d|, |T_s|) that a longer step could reach past.
     fn indicator_rates(&self, g: &Vector<E>) -> Vector<E> {
         const H: f64 = 1e-6;
         let (dx, _) = self.model.rhs(self.time, &self.x);
-        (self.model.indicators(self.time, &(self.x + dx * H)) - g) / H
+        let x = self.x + dx * H;
+        let n = P::REAL_INPUTS.len().min(MAX_RATES);
+        if !self.model_exchange || self.drift[..n].iter().all(|&r| r == 0.0) {
+            return (self.model.indicators(self.time, &x) - g) / H;
+        }
+        let mut moved = self.model.clone();
+        let mut inputs = moved.inputs().clone();
+        for (&vr, &rate) in P::REAL_INPUTS.iter().zip(&self.drift) {
+            if let (Some(slot), Some(v)) = (inputs.real_mut(vr), crate::variables::variable(vr)) {
+                *slot = (*slot + rate * H).clamp(v.min, v.max);
+            }
+        }
+        moved.set_inputs(self.time, &inputs, &[]);
+        (moved.indicators(self.time, &x) - g) / H
+    }
+
+    /// An accepted point at the current time (an integrator step the
+    /// importer completed, if `step`; else a settled event iteration): the
+    /// Real inputs there, and after a step their rates over it.
+    fn accept(&mut self, step: bool) {
+        let mut u = [0.0; MAX_RATES];
+        for (slot, &vr) in u.iter_mut().zip(P::REAL_INPUTS) {
+            *slot = self.model.inputs().real(vr).unwrap_or(0.0);
+        }
+        if let Some((t0, u0)) = self.accepted.filter(|_| step) {
+            let dt = self.time - t0;
+            if dt > 0.0 {
+                for ((d, a), b) in self.drift.iter_mut().zip(&u).zip(&u0) {
+                    *d = (a - b) / dt;
+                }
+                if !self.drift.iter().all(|d| d.is_finite()) {
+                    self.drift = [0.0; MAX_RATES];
+                }
+            }
+        }
+        self.accepted = Some((self.time, u));
     }
 
     /// fmi2GetDirectionalDerivative: the analytic Jacobian of derivatives,

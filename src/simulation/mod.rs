@@ -77,6 +77,13 @@ where
     /// Model Exchange: where the last event iteration left the modes (see
     /// `update_discrete_states`).
     pub(crate) settled: Option<Settled<P::Inputs, N>>,
+    /// Model Exchange: the time and the Real inputs (`P::REAL_INPUTS`
+    /// order) at the last accepted integrator step or settled event
+    /// iteration, and the inputs' rates over the last accepted step as
+    /// the importer moved them, so that where an indicator heads includes
+    /// the inputs' motion (`indicator_rates`).
+    pub(crate) accepted: Option<(f64, [f64; MAX_RATES])>,
+    pub(crate) drift: [f64; MAX_RATES],
 }
 
 /// The time, states and inputs at which an event iteration settled the
@@ -126,6 +133,8 @@ where
             ahead: EventRecord::default(),
             reported: 0,
             settled: None,
+            accepted: None,
+            drift: [0.0; MAX_RATES],
         };
         s.prepare_initial_state();
         s
@@ -423,6 +432,14 @@ where
         }
         if self.last_step < 0.0 {
             return Err("the last communication step is negative".into());
+        }
+        all_finite("the input drift", &self.drift)?;
+        if let Some((t, u)) = &self.accepted {
+            all_finite("the last accepted step's inputs", &[*t])?;
+            all_finite("the last accepted step's inputs", u)?;
+        }
+        if self.drift[n..].iter().any(|&r| r != 0.0) {
+            return Err("the input drift is corrupt".into());
         }
         if let Some(s) = &self.settled {
             all_finite("the settled event's time and state", &[s.time])?;

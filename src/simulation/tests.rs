@@ -460,6 +460,48 @@ fn model_exchange_a_break_away_just_short_of_its_root_is_not_undone() {
     assert!(u.modes_changed && sim.modes.motion.stuck());
 }
 
+/// A stuck shaft that a continuous input carries across its break-away,
+/// as a coupled drivetrain's torque does: the importer stops just past
+/// the root, far inside 1e-7 of zero, where the states do not move the
+/// indicator at all. The torque's motion over the last accepted step says
+/// where it heads, and the shaft breaks away at this event (held, the
+/// indicator's rate would be 0, and the shaft would break away only at
+/// some later step, once its excess had grown past 1e-9).
+#[test]
+fn model_exchange_an_input_carries_a_stuck_shaft_across_its_break_away() {
+    let mut sim = model_exchange(DIGITAL);
+    let pumps = [vr::PUMP1_ON, vr::PUMP2_ON, vr::PUMP3_ON, vr::PUMP4_ON];
+    set_booleans(&mut sim, &pumps, &[false; 4]).unwrap();
+    set_reals(&mut sim, &[vr::EXTERNAL_TORQUE], &[-40.0]).unwrap();
+    sim.update_discrete_states().unwrap();
+    // At rest with both lines at tank pressure, long after the pumps'
+    // valves shut: no state moves.
+    sim.set_time(10.0).unwrap();
+    let mut x = states_of(&mut sim);
+    x[..NX].fill(0.0);
+    sim.set_continuous_states(&x).unwrap();
+    assert!(!sim.event_pending());
+    assert!(sim.modes.motion.stuck());
+    let d = derivatives_of(&mut sim);
+    assert!(d[..NX].iter().all(|&d| d == 0.0), "{d:?}");
+    // An accepted step over which the torque grew by 10 N.m backwards.
+    sim.set_time(10.01).unwrap();
+    set_reals(&mut sim, &[vr::EXTERNAL_TORQUE], &[-50.0]).unwrap();
+    assert!(!sim.event_pending());
+    // The root: 1e-9 N.m beyond the 60 N.m load.
+    sim.set_time(10.0101).unwrap();
+    set_reals(&mut sim, &[vr::EXTERNAL_TORQUE], &[-60.000000001]).unwrap();
+    let mut g = [0.0; crate::model::transmission::NE];
+    sim.event_indicators(&mut g).unwrap();
+    assert!(g[0] > 0.0 && g[0] < 1e-9, "{}", g[0]);
+    let u = sim.update_discrete_states().unwrap();
+    assert!(
+        u.modes_changed && sim.modes.motion == Motion::Backward,
+        "{:?}",
+        sim.modes.motion
+    );
+}
+
 /// A state whose event indicators are not finite (a shaft twist near the
 /// largest double on its spring) gives an error, never infinities with
 /// fmi2OK.
