@@ -14,7 +14,9 @@ writes to DIR (default out/drivetrain):
   communication steps from 1e-4 to 2e-2 s, Jacobi and Gauss-Seidel, with
   and without input extrapolation: the error table and plot, the stable
   range, the observed order, and the CPU cost per simulated second (the
-  FMUs' share and the master's).
+  FMUs' share and the master's); then every coupled scenario against its
+  own reference, co-simulated and coupled in Model Exchange
+  (cosim.me_master, one ODE of both FMUs' states).
 
 `cargo xtask drivetrain` builds the FMUs and runs this.
 """
@@ -32,6 +34,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from .master import System, simulate
+from .me_master import simulate_me
 from .metric import span
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -150,6 +153,42 @@ def run_open_loop(step, method, extrapolate, tolerance=None, name=OPEN_LOOP):
     res = simulate(system, t_stop, step, method=method, extrapolate=extrapolate, order=["t", "d"],
                    schedule=sched, record=COMPARED, tolerance=tolerance)
     return res, t_stop
+
+
+def run_model_exchange(name=OPEN_LOOP, rtol=1e-10):
+    """The coupled scenario `name` with both FMUs in Model Exchange,
+    integrated as one ODE by cosim.me_master at relative tolerance rtol,
+    recorded on the reference's 1 ms grid."""
+    system, sched, t_stop = open_loop(name)
+    return simulate_me(system, t_stop, 1e-3, schedule=sched, record=COMPARED, rtol=rtol)
+
+
+# The relative tolerances of the Model Exchange coupling's table: an
+# importer's default, and tighter.
+ME_RTOLS = (1e-6, 1e-8, 1e-10)
+
+
+def model_exchange(rtols=ME_RTOLS):
+    """Every coupled scenario in Model Exchange at each rtol, against its
+    monolithic reference: [{"name", "rtol", "failed", "worst", "which",
+    "steps", "events", "fmu_s", "master_s", "t_stop"}]."""
+    rows = []
+    for sc in coupled_scenarios():
+        ref = reference(sc["name"])
+        for rtol in rtols:
+            res = run_model_exchange(sc["name"], rtol)
+            row = {"name": sc["name"], "rtol": rtol, "failed": res.failed, "steps": res.steps,
+                   "events": res.events, "fmu_s": res.fmu_seconds, "master_s": res.master_seconds,
+                   "t_stop": sc["t_stop"]}
+            if res.failed is None:
+                e = errors(res.values, ref, 1e-3)
+                row["which"] = max(e, key=e.get)
+                row["worst"] = e[row["which"]]
+            rows.append(row)
+            print(f"  {sc['name']}, Model Exchange, rtol {rtol:g}: "
+                  + (f"worst {row['worst']:.2e} ({row['which']}), {res.steps} steps, {res.events} events"
+                     if res.failed is None else f"failed ({res.failed[:80]})"), flush=True)
+    return rows
 
 
 def convergence(steps, variants, tolerance=1e-8):
@@ -285,7 +324,7 @@ def label(method, ex):
     return ("Jacobi" if method == "jacobi" else "Gauss-Seidel") + (" + extrapolation" if ex else "")
 
 
-def write_convergence(rows, out, tolerance, limits=None, others=None):
+def write_convergence(rows, out, tolerance, limits=None, others=None, me=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -367,6 +406,30 @@ def write_convergence(rows, out, tolerance, limits=None, others=None):
         lines += ["", "Their largest errors come in the few milliseconds after a step of the inputs or a "
                   "break-away, where the coupled torque changes fastest (the motor line's collapse when the "
                   "pumps stop, the restart on a grade)."]
+    if me:
+        lines += ["", "## Coupled in Model Exchange", "",
+                  "The same scenarios with both FMUs in Model Exchange, as a modelling tool runs imported "
+                  "FMUs: `cosim.me_master` integrates their states as one ODE (scipy's Radau, each state's "
+                  "absolute tolerance rtol times its nominal), passes motor_speed and the shaft torque at "
+                  "every evaluation of the right-hand side, locates the event indicators' sign changes on "
+                  "the step's dense output to 1e-12 s, and iterates both FMUs' events together. There is "
+                  "no communication step, so what is left is the integrator's error. The same error "
+                  "measure as above, on the reference's 1 ms grid (the worst output in brackets); CPU per "
+                  "simulated second:", "",
+                  "| scenario | rtol | worst error | integrator steps | events | CPU per simulated s: FMUs | master |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for r in me:
+            err = "failed" if r["failed"] else f"{r['worst']:.1e} ({r['which']})"
+            lines.append(f"| {r['name']} | {r['rtol']:g} | {err} | {r['steps']} | {r['events']} | "
+                         f"{r['fmu_s'] / r['t_stop'] * 1e3:.0f} ms | {r['master_s'] / r['t_stop'] * 1e3:.0f} ms |")
+        lines += ["", "At rtol 1e-10, the reference's own tolerance, every scenario agrees with its "
+                  "reference to about 1e-8 of range or better. At looser tolerances "
+                  "`coupled_loaded_losses` is the one far off: twice its motor stands or creeps (at some "
+                  "1e-8 rad/s after the brake at 5.5 s) with both lines within a micropascal of tank "
+                  "pressure, far below the absolute tolerances (0.1 Pa and 1e-6 rad/s at rtol 1e-8, a "
+                  "hundred times more at 1e-6), so the integrator's noise decides the instant it breaks "
+                  "away backwards at 5.18 s (at rtol 1e-6) and where it sticks on the restart at 6.5 s "
+                  "(at 1e-6 and 1e-8)."]
     lines += ["", "![The worst error against the communication step](coupling.png)"]
     (out / "coupling.md").write_text("\n".join(lines) + "\n")
 
@@ -501,7 +564,10 @@ def main(argv=None):
         print("the other coupled scenarios:", flush=True)
         others = other_scenarios([1e-3, 5e-4], VARIANTS, tol)
         (out / "others.json").write_text(json.dumps(others, indent=1) + "\n")
-        write_convergence(rows, out, tol, limits, others)
+        print("coupled in Model Exchange:", flush=True)
+        me = model_exchange([1e-8] if a.quick else ME_RTOLS)
+        (out / "model_exchange.json").write_text(json.dumps(me, indent=1) + "\n")
+        write_convergence(rows, out, tol, limits, others, me)
     print(f"wrote {out}/drive.csv, drive.png" + ("" if a.no_convergence else ", coupling.md, coupling.png"))
 
 

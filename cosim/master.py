@@ -141,9 +141,10 @@ class _Wiring:
                 raise MasterError(f"{a} -> {b}: a connection joins an output to an input")
             if vo.type != vi.type:
                 raise MasterError(f"{a} -> {b}: {vo.type} to {vi.type}")
-            slope = (vo.type == "Real"
-                     and (insts[src].md.coSimulation.maxOutputDerivativeOrder or 0) >= 1
-                     and bool(insts[dst].md.coSimulation.canInterpolateInputs))
+            cs_src, cs_dst = insts[src].md.coSimulation, insts[dst].md.coSimulation
+            slope = (vo.type == "Real" and cs_src is not None and cs_dst is not None
+                     and (cs_src.maxOutputDerivativeOrder or 0) >= 1
+                     and bool(cs_dst.canInterpolateInputs))
             self.links.append(_Link(src, dst, vo.type, vo.valueReference, vi.valueReference, slope))
         by_src = {}
         for ln in self.links:

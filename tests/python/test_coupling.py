@@ -14,6 +14,7 @@ from fmpy.ssp.simulation import simulate_ssp
 
 import harness
 from cosim import drive
+from cosim import me_master as cosim_me
 
 SSP = harness.ROOT / "fmu" / "DriveSystem.ssp"
 
@@ -193,3 +194,28 @@ def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
         assert drive.runs_to_the_end(h, method, ex, inertia), (fraction, h, method, ex)
     if fraction == 0.25:
         assert not drive.runs_to_the_end(1e-3, "jacobi", False, inertia)
+
+
+# Coupled in Model Exchange (cosim.me_master: both FMUs' states as one ODE,
+# no communication step) at the references' own tolerance, rtol 1e-10
+# (measured: 2.3e-10, 6.2e-9 and 4.2e-10 of range; docs/coupling.md).
+ME_BOUND = 1e-7
+
+
+@pytest.mark.parametrize("name", [s["name"] for s in drive.coupled_scenarios()])
+def test_model_exchange_coupling_matches_the_monolithic_reference(name):
+    res = drive.run_model_exchange(name, 1e-10)
+    assert res.failed is None, res.failed
+    errs = drive.errors(res.values, drive.reference(name), 1e-3)
+    assert max(errs.values()) < ME_BOUND, errs
+    # Both FMUs' state events were located, besides the scheduled changes.
+    sc = next(s for s in drive.coupled_scenarios() if s["name"] == name)
+    assert res.events > len(sc["changes"])
+
+
+def test_model_exchange_coupling_reports_a_refused_call():
+    system, sched, t_stop = drive.open_loop()
+    system.parameters["d"]["gear_efficiency"] = 2.0
+    res = cosim_me.simulate_me(system, t_stop, 1e-3, schedule=sched, record=drive.COMPARED)
+    assert res.failed is not None and "gear_efficiency" in res.failed, res.failed
+    assert np.all(np.isnan(res.values["t.motor_speed"]))
