@@ -268,7 +268,8 @@ where
         if let Some((t0, u0)) = self.accepted.filter(|_| step) {
             let dt = self.time - t0;
             if dt > 0.0 {
-                for ((d, a), b) in self.drift.iter_mut().zip(&u).zip(&u0) {
+                let n = P::REAL_INPUTS.len().min(MAX_RATES);
+                for ((d, a), b) in self.drift[..n].iter_mut().zip(&u).zip(&u0) {
                     *d = (a - b) / dt;
                 }
                 if !self.drift.iter().all(|d| d.is_finite()) {

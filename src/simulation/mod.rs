@@ -438,7 +438,11 @@ where
             all_finite("the last accepted step's inputs", &[*t])?;
             all_finite("the last accepted step's inputs", u)?;
         }
-        if self.drift[n..].iter().any(|&r| r != 0.0) {
+        if self.drift[n..].iter().any(|&r| r != 0.0)
+            || self
+                .accepted
+                .is_some_and(|(_, u)| u[n..].iter().any(|&v| v != 0.0))
+        {
             return Err("the input drift is corrupt".into());
         }
         if let Some(s) = &self.settled {

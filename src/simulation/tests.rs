@@ -100,6 +100,19 @@ fn decoded_fields_are_checked_one_by_one() {
     refused(&edit(&|s| sim_of(s).rates[0] = f64::NAN), "input rates");
     refused(&edit(&|s| sim_of(s).pending_rates[7] = 1.0), "input rates");
     refused(&edit(&|s| sim_of(s).rates[1] = 1.0), "input rates");
+    refused(
+        &edit(&|s| sim_of(s).drift[0] = f64::INFINITY),
+        "input drift",
+    );
+    refused(&edit(&|s| sim_of(s).drift[7] = 1.0), "input drift");
+    refused(
+        &edit(&|s| sim_of(s).accepted = Some((0.01, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]))),
+        "input drift",
+    );
+    refused(
+        &edit(&|s| sim_of(s).accepted = Some((f64::NAN, [0.0; 8]))),
+        "accepted",
+    );
     refused(&edit(&|s| sim_of(s).integrator.h = -1.0), "integrator");
     refused(&edit(&|s| s.mode = Mode::Instantiated), "disagrees");
     refused(
