@@ -422,14 +422,17 @@ def write_convergence(rows, out, tolerance, limits=None, others=None, me=None):
             err = "failed" if r["failed"] else f"{r['worst']:.1e} ({r['which']})"
             lines.append(f"| {r['name']} | {r['rtol']:g} | {err} | {r['steps']} | {r['events']} | "
                          f"{r['fmu_s'] / r['t_stop'] * 1e3:.0f} ms | {r['master_s'] / r['t_stop'] * 1e3:.0f} ms |")
-        lines += ["", "At rtol 1e-10, the reference's own tolerance, every scenario agrees with its "
-                  "reference to about 1e-8 of range or better. At looser tolerances "
-                  "`coupled_loaded_losses` is the one far off: twice its motor stands or creeps (at some "
-                  "1e-8 rad/s after the brake at 5.5 s) with both lines within a micropascal of tank "
-                  "pressure, far below the absolute tolerances (0.1 Pa and 1e-6 rad/s at rtol 1e-8, a "
-                  "hundred times more at 1e-6), so the integrator's noise decides the instant it breaks "
-                  "away backwards at 5.18 s (at rtol 1e-6) and where it sticks on the restart at 6.5 s "
-                  "(at 1e-6 and 1e-8)."]
+        tight = [r for r in me if r["rtol"] == min(ME_RTOLS) and not r["failed"]]
+        if len(tight) == len(coupled_scenarios()) and {r["rtol"] for r in me} >= set(ME_RTOLS):
+            lines += ["", f"At rtol {min(ME_RTOLS):g}, the references' own tolerance, every scenario agrees "
+                      f"with its reference to {max(r['worst'] for r in tight):.1e} of range or better. At looser "
+                      "tolerances "
+                      "`coupled_loaded_losses` is the one far off: twice its motor stands or creeps (at some "
+                      "1e-8 rad/s after the brake at 5.5 s) with both lines within a micropascal of tank "
+                      "pressure, far below the absolute tolerances (0.1 Pa and 1e-6 rad/s at rtol 1e-8, a "
+                      "hundred times more at 1e-6), so the integrator's noise decides the instant it breaks "
+                      "away backwards at 5.18 s (at rtol 1e-6) and where it sticks on the restart at 6.5 s "
+                      "(at 1e-6 and 1e-8)."]
     lines += ["", "![The worst error against the communication step](coupling.png)"]
     (out / "coupling.md").write_text("\n".join(lines) + "\n")
 

@@ -14,8 +14,9 @@ the integrator's own error.
 Events, as FMI 2.0 (section 3.2) asks of an importer:
 - state events: after each accepted step the event indicators of every
   FMU are compared with the step's start; where one has changed sign, the
-  crossing is located by bisection on the step's dense output to 1e-12 s,
-  and the event is handled just after it;
+  crossing is located by bisection on the step's dense output (to 1e-12
+  of the time: 1e-12 s up to t = 1 s), and the event is handled just
+  after it;
 - time events: the scheduled input changes, and any FMU's nextEventTime;
 - step events: fmi2CompletedIntegratorStep asking for event mode.
 At an event every FMU enters event mode; the connections are passed and
@@ -153,16 +154,20 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
       tolerance is rtol times its nominal (fmi2GetNominalsOfContinuousStates).
 
     A call that fails ends the run: `Result.failed` says why, and the
-    values recorded so far are kept. `Result.steps` counts the accepted
-    integrator steps; `Result.events` the events handled.
+    values recorded so far are kept. A run that is not a whole number of
+    dt raises MasterError before it starts. `Result.steps` counts the accepted
+    integrator steps; `Result.events` the events handled, and
+    `Result.state_events` those of them an indicator's crossing caused.
     """
+    n_grid = int(round((t_stop - start_time) / dt))
+    if n_grid < 1 or abs(n_grid * dt - (t_stop - start_time)) > 1e-9 * max(1.0, abs(t_stop)):
+        raise MasterError(f"the run from {start_time:g} to {t_stop:g} s is not a whole number of dt = {dt:g} s")
     clock = _Clock()
     cpu0 = _time.process_time()
     names = list(system.fmus)
     insts, failed = {}, None
-    n_grid = int(round((t_stop - start_time) / dt))
     grid = start_time + np.arange(n_grid + 1) * dt
-    out, steps, events, k_next = {}, 0, 0, 0
+    out, steps, events, state_events, k_next = {}, 0, 0, 0, 0
     t = start_time
     plan = {}
     for n, changes in (schedule or {}).items():
@@ -208,13 +213,14 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
         def handle_event(t, inputs=None, enter=True):
             """Event mode at t for every FMU (entered unless `enter` is
             false: after initialisation they are in it), `inputs` set, the
-            event iteration, then continuous-time mode. Returns the states
-            and the earliest next time event."""
+            event iteration, then continuous-time mode. Returns the states,
+            the earliest next time event, and whether a nominal changed."""
             if enter:
                 for m in members.values():
                     m.call(m.fmu.enterEventMode)
             for n, values in (inputs or {}).items():
                 clock.call(insts[n].set, values)
+            nominals_changed = False
             for _ in range(MAX_EVENT_ITERATIONS):
                 before = wiring.read()
                 sys_.connect(discrete=True)
@@ -224,6 +230,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                     if r[1]:
                         raise MasterError(f"t = {t:.9g} s: {m.inst.md.modelName} asks to terminate")
                     needed |= r[0]
+                    nominals_changed |= r[2]
                     if r[4] and r[5] > t:
                         t_next = min(t_next, r[5])
                 if not needed and wiring.read() == before:
@@ -232,17 +239,21 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                 raise MasterError(f"t = {t:.9g} s: no end to the event iteration")
             for m in members.values():
                 m.call(m.fmu.enterContinuousTimeMode)
-            return sys_.states(), t_next
+            return sys_.states(), t_next, nominals_changed
 
-        y, t_fmu_event = handle_event(t, enter=False)
+        y, t_fmu_event, _ = handle_event(t, enter=False)
         atol = rtol * sys_.nominals()
         if k_next <= n_grid and abs(grid[0] - t) <= 1e-12:
             sys_.set(t, y)
             sample(0)
             k_next = 1
+        # The scheduled changes not yet applied, in time order: each is
+        # applied at the first event at or after its time (less rounding),
+        # whatever caused that event.
         times = sorted(tc for tc in plan if tc > start_time)
+        i_next = 0
         while t < t_stop - 1e-12 * max(1.0, abs(t_stop)):
-            t_sched = next((tc for tc in times if tc > t + 1e-12 * max(1.0, abs(t))), np.inf)
+            t_sched = times[i_next] if i_next < len(times) else np.inf
             t_bound = min(t_sched, t_fmu_event, t_stop)
             solver = Radau(sys_.rhs, t, y, t_bound, rtol=rtol, atol=atol, max_step=max_step)
             z0 = sys_.indicators(t, y)
@@ -276,7 +287,12 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                     k_next += 1
                 sys_.set(t1, y1)
                 if reason is None:
-                    if any(m.call(m.fmu.completedIntegratorStep)[0] for m in members.values()):
+                    # Every FMU hears of every accepted step (each keeps
+                    # its inputs' rates over it).
+                    done = [m.call(m.fmu.completedIntegratorStep) for m in members.values()]
+                    if any(terminate for _, terminate in done):
+                        raise MasterError(f"t = {t1:.9g} s: an FMU asks to terminate")
+                    if any(enter for enter, _ in done):
                         reason = "step"
                     elif solver.status == "finished":
                         reason = "time" if t1 < t_stop - 1e-12 * max(1.0, abs(t_stop)) else None
@@ -286,8 +302,15 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
             t, y = t1, y1
             if reason is not None:
                 events += 1
-                due = plan.get(t_sched) if reason == "time" and abs(t - t_sched) <= 1e-12 * max(1.0, abs(t)) else None
-                y, t_fmu_event = handle_event(t, due)
+                state_events += reason == "state"
+                due = {}
+                while i_next < len(times) and times[i_next] <= t + 1e-12 * max(1.0, abs(t)):
+                    for n, values in plan[times[i_next]].items():
+                        due.setdefault(n, {}).update(values)
+                    i_next += 1
+                y, t_fmu_event, renominal = handle_event(t, due)
+                if renominal:
+                    atol = rtol * sys_.nominals()
             if k_next <= n_grid and abs(grid[k_next] - t) <= 1e-12 * max(1.0, abs(t)):
                 sys_.set(t, y)
                 sample(k_next)
@@ -301,5 +324,5 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
     total = _time.process_time() - cpu0
     out["time"] = grid
     res = Result(out, clock.fmu, max(0.0, total - clock.fmu), steps, failed)
-    res.events = events
+    res.events, res.state_events = events, state_events
     return res

@@ -208,9 +208,9 @@ def test_model_exchange_coupling_matches_the_monolithic_reference(name):
     assert res.failed is None, res.failed
     errs = drive.errors(res.values, drive.reference(name), 1e-3)
     assert max(errs.values()) < ME_BOUND, errs
-    # Both FMUs' state events were located, besides the scheduled changes.
-    sc = next(s for s in drive.coupled_scenarios() if s["name"] == name)
-    assert res.events > len(sc["changes"])
+    # The switchings (stiction, valves, the shaft torque's sign) were
+    # located as state events.
+    assert res.state_events >= 5, res.state_events
 
 
 def test_model_exchange_coupling_reports_a_refused_call():
@@ -219,3 +219,32 @@ def test_model_exchange_coupling_reports_a_refused_call():
     res = cosim_me.simulate_me(system, t_stop, 1e-3, schedule=sched, record=drive.COMPARED)
     assert res.failed is not None and "gear_efficiency" in res.failed, res.failed
     assert np.all(np.isnan(res.values["t.motor_speed"]))
+
+
+def test_model_exchange_coupling_applies_a_scheduled_change_at_a_step_event(monkeypatch):
+    """A scheduled input change is applied at the first event at or after
+    its time, whatever caused it: here the FMUs' fmi2CompletedIntegratorStep
+    asks for event mode on the steps that end on the schedule's times, so
+    those are step events, not time events."""
+    from fmpy.fmi2 import FMU2Model
+
+    system, sched, _ = drive.open_loop()
+    times = {t for changes in sched.values() for t, _ in changes if t > 0}
+    set_time, completed = FMU2Model.setTime, FMU2Model.completedIntegratorStep
+
+    def remember(self, t):
+        self.now = t
+        return set_time(self, t)
+
+    def asks(self, *a):
+        _, terminate = completed(self, *a)
+        return any(abs(self.now - t) < 1e-12 for t in times), terminate
+
+    monkeypatch.setattr(FMU2Model, "setTime", remember)
+    monkeypatch.setattr(FMU2Model, "completedIntegratorStep", asks)
+    res = cosim_me.simulate_me(system, 1.5, 1e-3, schedule=sched, rtol=1e-6,
+                               record={"d": ["vehicle_speed", "brake_command"], "t": ["pump_flow"]})
+    assert res.failed is None, res.failed
+    # The pumps started at 0.5 s, the brake released at 1 s: the vehicle moves.
+    assert res["t.pump_flow"][600] > 1e-4 and res["d.brake_command"][-1] == 0.0
+    assert res["d.vehicle_speed"][-1] > 0.05
