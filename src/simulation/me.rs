@@ -215,10 +215,10 @@ where
     /// next for another reason.
     pub fn event_pending(&mut self) -> bool {
         self.sync_inputs();
+        self.accept(true);
         if self.initialized && &self.pending != self.model.inputs() {
             return true;
         }
-        self.accept(true);
         let g = self.model.indicators(self.time, &self.x);
         let w = self.model.watch();
         let beyond = |k: usize| w[k].sign() * g[k] > DEADBAND;
