@@ -196,6 +196,25 @@ class _Wiring:
                 self.slope_sinks[key].set_derivatives(slopes)
 
 
+def _recorders(clock, insts, record):
+    """{instance: [variables]} as one read per instance and type:
+    [(group, ["instance.variable", ...])]."""
+    groups = {}
+    for n, vs in (record or {}).items():
+        for v in vs:
+            var = insts[n].var(v)
+            vrs, keys = groups.setdefault((n, var.type), ([], []))
+            vrs.append(var.valueReference)
+            keys.append(f"{n}.{v}")
+    return [(_Group(clock, insts[n].fmu, ty, vrs), keys) for (n, ty), (vrs, keys) in groups.items()]
+
+
+def _failure(t, e, insts):
+    """Why a run ended at time t: the exception and each FMU's last words."""
+    said = "; ".join(f"{n}: {m}" for n, inst in insts.items() for _, _, m in inst.log.messages[-2:])
+    return f"t = {t:.6g} s: {type(e).__name__}: {e}" + (f" ({said})" if said else "")
+
+
 def _split(name):
     inst, _, var = name.partition(".")
     if not var:
@@ -234,14 +253,7 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
             for t, values in changes:
                 j = max(0, int(np.ceil((t - start_time) / step - 1e-9)))
                 plan.setdefault(j, {}).setdefault(n, {}).update(values)
-        groups = {}
-        for n, vs in (record or {}).items():
-            for v in vs:
-                var = insts[n].var(v)
-                groups.setdefault((n, var.type), ([], []))
-                groups[(n, var.type)][0].append(var.valueReference)
-                groups[(n, var.type)][1].append(f"{n}.{v}")
-        recorders = [(_Group(clock, insts[n].fmu, ty, vrs), keys) for (n, ty), (vrs, keys) in groups.items()]
+        recorders = _recorders(clock, insts, record)
         out = {key: np.full(n_steps + 1, np.nan) for _, keys in recorders for key in keys}
         for n in names:
             f = insts[n].fmu
@@ -285,8 +297,7 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
                     end.update(wiring.read([n]))
             t = start_time + (k + 1) * step
     except Exception as e:  # a refused or failed call ends the run
-        said = "; ".join(f"{n}: {m}" for n, inst in insts.items() for _, _, m in inst.log.messages[-2:])
-        failed = f"t = {start_time + k * step:.6g} s: {type(e).__name__}: {e}" + (f" ({said})" if said else "")
+        failed = _failure(start_time + k * step, e, insts)
     finally:
         for inst in insts.values():
             clock.call(inst.free)

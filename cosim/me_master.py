@@ -40,7 +40,7 @@ from fmpy.fmi2 import fmi2Real
 from scipy.integrate import Radau
 
 from .driver import Instance
-from .master import MasterError, Result, _Clock, _Group, _split, _Wiring
+from .master import MasterError, Result, _Clock, _failure, _recorders, _split, _Wiring
 
 # The bisection's resolution in time, and how many iterations the event
 # handling may take before it is taken for a loop of events.
@@ -99,7 +99,6 @@ class _Coupled:
         self.members, self.wiring, self.continuous = members, wiring, continuous
         self.names = list(members)
         self.n = sum(m.nx for m in members.values())
-        self.evaluations = 0
 
     def connect(self, discrete=False):
         w = self.wiring if discrete else self.continuous
@@ -111,12 +110,15 @@ class _Coupled:
             m.set_states(t, y)
         self.connect()
 
-    def rhs(self, t, y):
-        self.evaluations += 1
-        self.set(t, y)
-        dy = np.empty(self.n)
+    def _stacked(self, part):
+        y = np.empty(self.n)
         for m in self.members.values():
-            dy[m.sl] = m.derivatives()
+            y[m.sl] = part(m)
+        return y
+
+    def rhs(self, t, y):
+        self.set(t, y)
+        dy = self._stacked(_Member.derivatives)
         if not np.all(np.isfinite(dy)):
             raise MasterError(f"t = {t:.9g} s: a derivative is not finite")
         return dy
@@ -126,16 +128,10 @@ class _Coupled:
         return np.concatenate([m.indicators() for m in self.members.values()])
 
     def states(self):
-        y = np.empty(self.n)
-        for m in self.members.values():
-            y[m.sl] = m.states()
-        return y
+        return self._stacked(_Member.states)
 
     def nominals(self):
-        y = np.empty(self.n)
-        for m in self.members.values():
-            y[m.sl] = m.nominals()
-        return y
+        return self._stacked(_Member.nominals)
 
 
 def _crossed(z0, z1):
@@ -151,7 +147,8 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
       changed at time t exactly (a time event);
     record: {instance: [variables]};
     rtol: the integrator's relative tolerance; each state's absolute
-      tolerance is rtol times its nominal (fmi2GetNominalsOfContinuousStates).
+      tolerance is rtol times its nominal (fmi2GetNominalsOfContinuousStates);
+    max_step: the integrator's largest step (s).
 
     A call that fails ends the run: `Result.failed` says why, and the
     values recorded so far are kept. A run that is not a whole number of
@@ -183,15 +180,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
         reals = [(a, b) for a, b in system.connections
                  if insts[_split(a)[0]].var(_split(a)[1]).type == "Real"]
         sys_ = _Coupled(members, wiring, _Wiring(clock, insts, reals))
-        recorders = []
-        for n, vs in (record or {}).items():
-            by_type = {}
-            for v in vs:
-                var = insts[n].var(v)
-                by_type.setdefault(var.type, ([], []))
-                by_type[var.type][0].append(var.valueReference)
-                by_type[var.type][1].append(f"{n}.{v}")
-            recorders += [(_Group(clock, insts[n].fmu, ty, vrs), keys) for ty, (vrs, keys) in by_type.items()]
+        recorders = _recorders(clock, insts, record)
         out = {key: np.full(n_grid + 1, np.nan) for _, keys in recorders for key in keys}
 
         def sample(k):
@@ -243,10 +232,9 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
 
         y, t_fmu_event, _ = handle_event(t, enter=False)
         atol = rtol * sys_.nominals()
-        if k_next <= n_grid and abs(grid[0] - t) <= 1e-12:
-            sys_.set(t, y)
-            sample(0)
-            k_next = 1
+        sys_.set(t, y)
+        sample(0)
+        k_next = 1
         # The scheduled changes not yet applied, in time order: each is
         # applied at the first event at or after its time (less rounding),
         # whatever caused that event.
@@ -316,8 +304,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                 sample(k_next)
                 k_next += 1
     except Exception as e:  # a refused or failed call ends the run
-        said = "; ".join(f"{n}: {m}" for n, inst in insts.items() for _, _, m in inst.log.messages[-2:])
-        failed = f"t = {t:.6g} s: {type(e).__name__}: {e}" + (f" ({said})" if said else "")
+        failed = _failure(t, e, insts)
     finally:
         for inst in insts.values():
             clock.call(inst.free)
