@@ -155,6 +155,16 @@ def run_open_loop(step, method, extrapolate, tolerance=None, name=OPEN_LOOP):
     return res, t_stop
 
 
+def _worst(row, res, ref, step):
+    """`row` with the worst output ("which") and its error ("worst") of a
+    run that did not fail."""
+    if res.failed is None:
+        e = errors(res.values, ref, step)
+        row["which"] = max(e, key=e.get)
+        row["worst"] = e[row["which"]]
+    return row
+
+
 def run_model_exchange(name=OPEN_LOOP, rtol=1e-10):
     """The coupled scenario `name` with both FMUs in Model Exchange,
     integrated as one ODE by cosim.me_master at relative tolerance rtol,
@@ -180,11 +190,7 @@ def model_exchange(rtols=ME_RTOLS):
             row = {"name": sc["name"], "rtol": rtol, "failed": res.failed, "steps": res.steps,
                    "events": res.events, "fmu_s": res.fmu_seconds, "master_s": res.master_seconds,
                    "t_stop": sc["t_stop"]}
-            if res.failed is None:
-                e = errors(res.values, ref, 1e-3)
-                row["which"] = max(e, key=e.get)
-                row["worst"] = e[row["which"]]
-            rows.append(row)
+            rows.append(_worst(row, res, ref, 1e-3))
             print(f"  {sc['name']}, Model Exchange, rtol {rtol:g}: "
                   + (f"worst {row['worst']:.2e} ({row['which']}), {res.steps} steps, {res.events} events"
                      if res.failed is None else f"failed ({res.failed[:80]})"), flush=True)
@@ -222,12 +228,8 @@ def other_scenarios(steps, variants, tolerance=1e-8):
         for step in steps:
             for method, ex in variants:
                 res, _ = run_open_loop(step, method, ex, tolerance, sc["name"])
-                row = {"name": sc["name"], "step": step, "method": method, "extrapolate": ex,
-                       "failed": res.failed}
-                if res.failed is None:
-                    e = errors(res.values, ref, step)
-                    row["which"] = max(e, key=e.get)
-                    row["worst"] = e[row["which"]]
+                row = _worst({"name": sc["name"], "step": step, "method": method, "extrapolate": ex,
+                              "failed": res.failed}, res, ref, step)
                 rows.append(row)
                 print(f"  {sc['name']}, h = {step:g} s, {label(method, ex)}: "
                       + (f"worst {row['worst']:.2e} ({row['which']})" if res.failed is None
@@ -412,7 +414,7 @@ def write_convergence(rows, out, tolerance, limits=None, others=None, me=None):
                   "FMUs: `cosim.me_master` integrates their states as one ODE (scipy's Radau, each state's "
                   "absolute tolerance rtol times its nominal), passes motor_speed and the shaft torque at "
                   "every evaluation of the right-hand side, locates the event indicators' sign changes on "
-                  "the step's dense output to 1e-12 s, and iterates both FMUs' events together. There is "
+                  "the step's dense output to 1e-12 of the time, and iterates both FMUs' events together. There is "
                   "no communication step, so what is left is the integrator's error. The same error "
                   "measure as above, on the reference's 1 ms grid (the worst output in brackets); CPU per "
                   "simulated second:", "",

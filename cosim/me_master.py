@@ -40,12 +40,19 @@ from fmpy.fmi2 import fmi2Real
 from scipy.integrate import Radau
 
 from .driver import Instance
-from .master import MasterError, Result, _Clock, _failure, _recorders, _split, _Wiring
+from .master import MasterError, Result, _Clock, _failure, _recorders, _Wiring
 
-# The bisection's resolution in time, and how many iterations the event
-# handling may take before it is taken for a loop of events.
+# The resolution in time, relative above 1 s: the bisection's, and how
+# near a scheduled time or a grid point counts as at it. Then how many
+# iterations the event handling may take before it is taken for a loop of
+# events.
 EVENT_RESOLUTION = 1e-12
 MAX_EVENT_ITERATIONS = 100
+
+
+def _slack(t):
+    """Times within this of t are t (rounding of sums of steps)."""
+    return EVENT_RESOLUTION * max(1.0, abs(t))
 
 
 _PReal = ctypes.POINTER(fmi2Real)
@@ -177,8 +184,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
             members[n] = _Member(clock, insts[n], offset)
             offset += members[n].nx
         wiring = _Wiring(clock, insts, system.connections)
-        reals = [(a, b) for a, b in system.connections
-                 if insts[_split(a)[0]].var(_split(a)[1]).type == "Real"]
+        reals = [c for c, ln in zip(system.connections, wiring.links) if ln.vtype == "Real"]
         sys_ = _Coupled(members, wiring, _Wiring(clock, insts, reals))
         recorders = _recorders(clock, insts, record)
         out = {key: np.full(n_grid + 1, np.nan) for _, keys in recorders for key in keys}
@@ -240,7 +246,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
         # whatever caused that event.
         times = sorted(tc for tc in plan if tc > start_time)
         i_next = 0
-        while t < t_stop - 1e-12 * max(1.0, abs(t_stop)):
+        while t < t_stop - _slack(t_stop):
             t_sched = times[i_next] if i_next < len(times) else np.inf
             t_bound = min(t_sched, t_fmu_event, t_stop)
             solver = Radau(sys_.rhs, t, y, t_bound, rtol=rtol, atol=atol, max_step=max_step)
@@ -260,14 +266,14 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                     # changed sign", keeping the side after it.
                     dense = solver.dense_output()
                     lo, hi = t0, t1
-                    while hi - lo > EVENT_RESOLUTION * max(1.0, abs(hi)):
+                    while hi - lo > _slack(hi):
                         mid = 0.5 * (lo + hi)
                         if np.any(_crossed(z0, sys_.indicators(mid, dense(mid)))):
                             hi = mid
                         else:
                             lo = mid
                     t1, y1, reason = hi, dense(hi), "state"
-                while k_next <= n_grid and grid[k_next] < t1 - 1e-12 * max(1.0, abs(t1)):
+                while k_next <= n_grid and grid[k_next] < t1 - _slack(t1):
                     if dense is None:
                         dense = solver.dense_output()
                     sys_.set(grid[k_next], dense(grid[k_next]))
@@ -283,7 +289,7 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                     if any(enter for enter, _ in done):
                         reason = "step"
                     elif solver.status == "finished":
-                        reason = "time" if t1 < t_stop - 1e-12 * max(1.0, abs(t_stop)) else None
+                        reason = "time" if t1 < t_stop - _slack(t_stop) else None
                 if reason is not None:
                     break
                 z0 = z1
@@ -292,14 +298,14 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                 events += 1
                 state_events += reason == "state"
                 due = {}
-                while i_next < len(times) and times[i_next] <= t + 1e-12 * max(1.0, abs(t)):
+                while i_next < len(times) and times[i_next] <= t + _slack(t):
                     for n, values in plan[times[i_next]].items():
                         due.setdefault(n, {}).update(values)
                     i_next += 1
                 y, t_fmu_event, renominal = handle_event(t, due)
                 if renominal:
                     atol = rtol * sys_.nominals()
-            if k_next <= n_grid and abs(grid[k_next] - t) <= 1e-12 * max(1.0, abs(t)):
+            if k_next <= n_grid and abs(grid[k_next] - t) <= _slack(t):
                 sys_.set(t, y)
                 sample(k_next)
                 k_next += 1
