@@ -243,7 +243,7 @@ where
         let (dx, _) = self.model.rhs(self.time, &self.x);
         let x = self.x + dx * H;
         let n = P::REAL_INPUTS.len().min(MAX_RATES);
-        if !self.model_exchange || self.drift[..n].iter().all(|&r| r == 0.0) {
+        if self.drift[..n].iter().all(|&r| r == 0.0) {
             return (self.model.indicators(self.time, &x) - g) / H;
         }
         let mut moved = self.model.clone();
