@@ -263,8 +263,9 @@ def recommended_step(inertia, damping=None, stiffness=None):
     inertia I on the drivetrain's shaft of damping c and stiffness k (the
     Drivetrain FMU's defaults unless given): min(I / (2 c), 0.5 sqrt(I / k)),
     half a damper's time constant and half the inverse of the spring's
-    frequency. It held in every master variant at the default inertia and
-    at a quarter and a sixteenth of it (tests/python/test_coupling.py)."""
+    frequency. Every master variant runs at it at the default inertia (the
+    bisected limits lie above it) and at a quarter of it, and Gauss-Seidel
+    with extrapolation at a sixteenth (tests/python/test_coupling.py)."""
     c = default_of("Drivetrain.fmu", "shaft_damping") if damping is None else damping
     k = default_of("Drivetrain.fmu", "shaft_stiffness") if stiffness is None else stiffness
     return min(inertia / (2 * c) if c > 0 else math.inf, 0.5 * math.sqrt(inertia / k))
