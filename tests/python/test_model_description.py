@@ -148,9 +148,10 @@ OUTPUT_TABLES = {harness.DIGITAL: OUTPUTS, HST: OUTPUTS, DRIVETRAIN: DRIVETRAIN_
                  CONTROLLER: CONTROLLER_OUTPUTS}
 CASES = [(m, kind, name) for m, (i, p) in EXPECTED.items()
          for kind, table in (("input", i), ("parameter", p)) for name in table]
-# The default experiments (startTime, stopTime, tolerance, stepSize).
+# The default experiments (startTime, stopTime, tolerance, stepSize); the
+# controller has no integrator, so no tolerance.
 DEFAULT_EXPERIMENTS = {harness.DIGITAL: (0.0, 2.0, 1e-6, 1e-3), HST: (0.0, 2.0, 1e-6, 1e-3),
-                       DRIVETRAIN: (0.0, 10.0, 1e-6, 1e-3), CONTROLLER: (0.0, 42.0, 1e-6, 1e-2)}
+                       DRIVETRAIN: (0.0, 10.0, 1e-6, 1e-3), CONTROLLER: (0.0, 42.0, None, 1e-2)}
 
 
 def md_of(model):
@@ -307,7 +308,8 @@ def test_co_simulation_capabilities(model):
     assert not cs.canBeInstantiatedOnlyOncePerProcess
     assert MD.fmiVersion == "2.0"
     de = MD.defaultExperiment
-    assert tuple(float(x) for x in (de.startTime, de.stopTime, de.tolerance, de.stepSize)) == \
+    assert tuple(None if x is None else float(x)
+                 for x in (de.startTime, de.stopTime, de.tolerance, de.stepSize)) == \
         DEFAULT_EXPERIMENTS[model.id]
     assert (MD.modelExchange is not None) == model.model_exchange
     if MD.modelExchange is not None:

@@ -277,7 +277,9 @@ pub fn model_description(t: &VariableTable) -> md::Fmi2ModelDescription {
         default_experiment: Some(md::DefaultExperiment {
             start_time: Some(m.default_start),
             stop_time: Some(m.default_stop),
-            tolerance: Some(m.default_tolerance),
+            // A model without continuous states has no integrator for a
+            // tolerance to steer (the sampled controller).
+            tolerance: (!derivatives.is_empty()).then_some(m.default_tolerance),
             step_size: Some(m.default_step),
         }),
         unit_definitions: Some(md::UnitDefinitions { units: units(t) }),
@@ -437,7 +439,11 @@ mod tests {
                 }
             }
             let de = back.default_experiment.as_ref().unwrap();
-            assert_eq!(de.tolerance, Some(t.model.default_tolerance));
+            let integrates = !t.derivatives().is_empty();
+            assert_eq!(
+                de.tolerance,
+                integrates.then_some(t.model.default_tolerance)
+            );
             let cs = back.co_simulation.as_ref().unwrap();
             assert_eq!(cs.model_identifier, t.model.model_identifier);
             assert_eq!(back.model_exchange.is_some(), t.model.model_exchange);
