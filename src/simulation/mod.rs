@@ -259,6 +259,10 @@ where
         }
         if !self.initialized {
             self.prepare_initial_state();
+            // The initial state holds the inputs' values; rates set before
+            // the first step are for that step, which applies them (a read
+            // here must not drop them, nor a later set revive them).
+            self.inputs_touched = self.pending_rates != self.rates;
             return;
         }
         if self.model_exchange {

@@ -775,3 +775,31 @@ fn model_exchange_a_state_that_is_an_output_reads_as_set() {
     t.set_continuous_states(&x).unwrap();
     assert_eq!(read(&mut t, vr::MOTOR_SPEED), 0.02);
 }
+
+/// An input derivative set before the first step ramps that step, whether
+/// or not an output was read in between, and only that one: a later set
+/// of another input must not bring it back.
+#[test]
+fn an_input_rate_set_in_initialization_survives_a_read_and_ends_with_its_step() {
+    let run = |read_first: bool| {
+        let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
+        set_reals(&mut sim, &[vr::PUMP_SPEED], &[151.42476590302803]).unwrap();
+        sim.set_input_derivative(vr::PUMP_SPEED, 1, 100.0).unwrap();
+        if read_first {
+            read(&mut sim, vr::MOTOR_SPEED);
+        }
+        sim.initialize().unwrap();
+        sim.do_step(0.0, 1e-2).unwrap();
+        let after_first = read(&mut sim, vr::PUMP_SPEED);
+        let load = read(&mut sim, vr::LOAD_TORQUE);
+        set_reals(&mut sim, &[vr::LOAD_TORQUE], &[load]).unwrap();
+        sim.do_step(1e-2, 1e-2).unwrap();
+        (after_first, read(&mut sim, vr::PUMP_SPEED))
+    };
+    let ramped = 151.42476590302803 + 100.0 * 1e-2;
+    for read_first in [false, true] {
+        let (first, second) = run(read_first);
+        assert!((first - ramped).abs() < 1e-9, "{read_first}: {first}");
+        assert_eq!(second, first, "{read_first}: the rate came back");
+    }
+}
