@@ -141,7 +141,21 @@ impl SampledSimulation {
                 time_reached: self.time,
             });
         }
-        let slack = 1e-9 * end.abs().max(1.0);
+        if end <= self.time {
+            return Err(StepFailure {
+                kind: FailureKind::Refused,
+                reason: format!("step {h:?} is too small to advance from t = {t:?}"),
+                time_reached: self.time,
+            });
+        }
+        // A sample at the step's end counts though the master's sum of
+        // steps rounds a little short of it; but never a sample a
+        // noticeable part of a period ahead, which 1e-9 |t| alone would
+        // allow at large times (a whole 10 ms period at t = 1e7 s), though
+        // at least a few of the time's own rounding steps.
+        let slack = (1e-9 * end.abs().max(1.0))
+            .min(1e-3 * self.params.sample_period)
+            .max(8.0 * f64::EPSILON * end.abs());
         // A step over millions of samples is a master's mistake (or a
         // period set far too small); taking it would hang the caller.
         let due = ((end + slack - self.start_time) / self.params.sample_period).floor() + 1.0

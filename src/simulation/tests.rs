@@ -803,3 +803,27 @@ fn an_input_rate_set_in_initialization_survives_a_read_and_ends_with_its_step() 
         assert_eq!(second, first, "{read_first}: the rate came back");
     }
 }
+
+/// At a large start time a step of one period takes one sample: the
+/// rounding slack must not reach a sample ahead (1e-9 |t| is a whole
+/// 10 ms period at 1e7 s). A step too small to move the time is refused.
+#[test]
+fn a_controller_far_from_time_zero_samples_once_a_period() {
+    use super::sampled::SampledSimulation;
+    use crate::variables::ModelKind;
+    let model = model_of(ModelKind::DriveController);
+    for start in [0.0, 1e3, 1e7, 1e9, 1e12] {
+        let mut c = SampledSimulation::new(model);
+        c.setup(Some(1e-6), start, None).unwrap();
+        c.initialize().unwrap();
+        let period = c.params.sample_period;
+        for k in 1..=3 {
+            c.do_step(c.time, period).unwrap();
+            assert_eq!(c.samples, 1 + k, "start {start}, step {k}");
+        }
+        let before = c.clone();
+        let e = c.do_step(c.time, 1e-300).unwrap_err();
+        assert!(e.reason.contains("too small"), "{}", e.reason);
+        assert_eq!(c, before);
+    }
+}
