@@ -125,7 +125,7 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
         let Some(cats) = slice(categories, nCategories) else {
             return null_array(inst, F);
         };
-        let mut names = Vec::with_capacity(cats.len());
+        let mut names = Vec::new();
         for &p in cats {
             match text(p) {
                 Some(s) => names.push(s),

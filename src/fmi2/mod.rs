@@ -55,10 +55,21 @@ pub(crate) fn call(
     status(instance::guarded(c as *mut Instance, function, op, f))
 }
 
+/// No list of this interface comes near this many bytes (a model has a
+/// few hundred variables, a serialized state a few kilobytes): a count
+/// beyond it is an importer's garbage, refused rather than allocated for
+/// or read (a slice longer than isize::MAX bytes is not even valid Rust).
+const MAX_LIST_BYTES: usize = 1 << 28;
+
+fn plausible<T>(n: usize) -> bool {
+    n.checked_mul(std::mem::size_of::<T>().max(1))
+        .is_some_and(|bytes| bytes <= MAX_LIST_BYTES)
+}
+
 pub(crate) unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
     if n == 0 {
         Some(&[])
-    } else if p.is_null() {
+    } else if p.is_null() || !plausible::<T>(n) {
         None
     } else {
         Some(std::slice::from_raw_parts(p, n))
@@ -68,7 +79,7 @@ pub(crate) unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
 pub(crate) unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
     if n == 0 {
         Some(&mut [])
-    } else if p.is_null() {
+    } else if p.is_null() || !plausible::<T>(n) {
         None
     } else {
         Some(std::slice::from_raw_parts_mut(p, n))
@@ -86,7 +97,7 @@ pub(crate) unsafe fn text(p: fmi2String) -> Option<String> {
 pub(crate) fn null_array(inst: &Instance, function: &str) -> Status {
     inst.fail(
         Status::Error,
-        &format!("{function}: NULL array with a non-zero count"),
+        &format!("{function}: NULL array with a non-zero count, or a count no list has"),
     )
 }
 

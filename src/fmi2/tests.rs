@@ -75,3 +75,21 @@ fn calls_of_the_other_interface_are_refused() {
     drop(unsafe { Box::from_raw(p) });
     drop(unsafe { Box::from_raw(me) });
 }
+
+/// A count no list of this interface has (an importer's garbage) is
+/// refused with a reason, not allocated for: fmi2SetDebugLogging with a
+/// one-element array and a count of 2^40 aborted the process on an
+/// allocation of 26 TB, one of 2^64 - 1 panicked; the instance goes on.
+#[test]
+fn an_implausible_count_is_refused_and_the_instance_goes_on() {
+    let p = instance() as fmi2Component;
+    let names = [c"logAll".as_ptr()];
+    for n in [1usize << 40, usize::MAX] {
+        let s = unsafe { common::fmi2SetDebugLogging(p, fmi2True, n, names.as_ptr()) };
+        assert_eq!(s, fmi2Error, "{n}");
+        assert_eq!(unsafe { (*(p as *mut Instance)).mode }, Mode::Instantiated);
+    }
+    let s = unsafe { common::fmi2SetDebugLogging(p, fmi2True, 1, names.as_ptr()) };
+    assert_eq!(s, fmi2OK);
+    unsafe { common::fmi2FreeInstance(p) };
+}

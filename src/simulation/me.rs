@@ -327,7 +327,7 @@ where
                 )),
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let mut known_vars = Vec::with_capacity(knowns.len());
+        let mut known_vars = Vec::new();
         for &k in knowns {
             let v = match variable_in(model, k) {
                 Some(v)
