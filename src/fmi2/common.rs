@@ -82,7 +82,7 @@ pub unsafe extern "C" fn fmi2Instantiate(
             Some(sink(&callbacks, cname.clone())),
             loggingOn != fmi2False,
         );
-        Box::into_raw(Box::new(Instance::new(model, interface, log))) as fmi2Component
+        super::new_handle(Instance::new(model, interface, log))
     })
 }
 
@@ -107,10 +107,7 @@ pub fn instantiate_model(model: usize, interface: fmi2Type, name: &str) -> fmi2C
 
 #[no_mangle]
 pub unsafe extern "C" fn fmi2FreeInstance(c: fmi2Component) {
-    if c.is_null() {
-        return;
-    }
-    barrier((), || drop(Box::from_raw(c as *mut Instance)));
+    barrier((), || super::free_handle(c));
 }
 
 #[no_mangle]

@@ -16,8 +16,8 @@ pub unsafe extern "C" fn fmi2DoStep(
     // Most doSteps of a run end inside the integrator's last step: a few
     // comparisons that cannot panic, answered before the panic barrier
     // (whose frame costs about a sixth of a settled start-up: measured).
-    // SAFETY: as in `call`: c came from fmi2Instantiate, not yet freed.
-    if let Some(inst) = unsafe { (c as *mut Instance).as_mut() } {
+    // SAFETY: as in `call`: a live instance, which no other call holds.
+    if let Some(inst) = unsafe { super::instance_of_handle(c).as_mut() } {
         if inst.can_step() {
             if let Some(now) = inst.component.step_within(t, h) {
                 inst.last_successful_time = now;

@@ -35,6 +35,67 @@ use types::*;
 
 pub(crate) type Instance = instance::Instance<Component>;
 
+/// What fmi2Instantiate hands out as the fmi2Component. fmi2FreeInstance
+/// frees the instance but keeps this handle, marked freed, for the rest of
+/// the process: a call on a freed instance (an importer's use after free,
+/// or a second fmi2FreeInstance) then finds the mark and is refused with
+/// fmi2Error, where reading the freed instance would crash. That costs 16
+/// bytes per instantiation, never returned; the mark also turns away most
+/// pointers that are no handle at all.
+#[repr(C)]
+pub(crate) struct Handle {
+    /// NULL once freed.
+    instance: *mut Instance,
+    mark: u64,
+}
+
+const LIVE: u64 = 0x4448_5469_6e73_7431;
+const FREED: u64 = 0x4448_5466_7265_6564;
+
+pub(crate) fn new_handle(inst: Instance) -> fmi2Component {
+    let instance = Box::into_raw(Box::new(inst));
+    Box::into_raw(Box::new(Handle {
+        instance,
+        mark: LIVE,
+    })) as fmi2Component
+}
+
+/// The live instance behind `c`; NULL for NULL, a freed instance or a
+/// pointer that is no handle.
+#[inline(always)]
+pub(crate) fn instance_of(c: fmi2Component) -> *mut Instance {
+    // SAFETY: a non-NULL c is a handle from new_handle (the importer's
+    // obligation under the standard), and handles are never freed.
+    match unsafe { (c as *const Handle).as_ref() } {
+        Some(h) if h.mark == LIVE => h.instance,
+        _ => std::ptr::null_mut(),
+    }
+}
+
+/// `instance_of` without the mark, for doStep's fast path (a few
+/// instructions a doStep, a percent of a start-up): a freed handle's
+/// instance is NULL all the same.
+#[inline(always)]
+pub(crate) fn instance_of_handle(c: fmi2Component) -> *mut Instance {
+    // SAFETY: as in `instance_of`.
+    match unsafe { (c as *const Handle).as_ref() } {
+        Some(h) => h.instance,
+        None => std::ptr::null_mut(),
+    }
+}
+
+/// Frees the instance behind `c`, if it is live, and marks the handle
+/// freed; the handle itself stays.
+pub(crate) unsafe fn free_handle(c: fmi2Component) {
+    if let Some(h) = (c as *mut Handle).as_mut() {
+        if h.mark == LIVE {
+            h.mark = FREED;
+            let inst = std::mem::replace(&mut h.instance, std::ptr::null_mut());
+            drop(Box::from_raw(inst));
+        }
+    }
+}
+
 pub(crate) fn status(s: Status) -> fmi2Status {
     match s {
         Status::Ok => fmi2OK,
@@ -52,7 +113,7 @@ pub(crate) fn call(
     op: Op,
     f: impl FnOnce(&mut Instance) -> Status,
 ) -> fmi2Status {
-    status(instance::guarded(c as *mut Instance, function, op, f))
+    status(instance::guarded(instance_of(c), function, op, f))
 }
 
 /// No list of this interface comes near this many bytes (a model has a

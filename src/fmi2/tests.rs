@@ -2,28 +2,33 @@ use super::*;
 use crate::instance::log::Log;
 use crate::instance::{Interface, Mode};
 
-fn instance() -> *mut Instance {
+fn instance() -> fmi2Component {
     instance_for(Interface::CoSimulation)
 }
 
-fn instance_for(interface: Interface) -> *mut Instance {
-    Box::into_raw(Box::new(Instance::new(0, interface, Log::new(None, false))))
+fn instance_for(interface: Interface) -> fmi2Component {
+    new_handle(Instance::new(0, interface, Log::new(None, false)))
+}
+
+/// The live instance behind a handle.
+fn inner<'a>(c: fmi2Component) -> &'a mut Instance {
+    unsafe { instance_of(c).as_mut() }.expect("a live instance")
 }
 
 #[test]
 fn a_panic_becomes_fmi2error_and_the_error_state() {
     let p = instance();
-    let s = call(p as fmi2Component, "fmi2Test", Op::Any, |_| panic!("boom"));
+    let s = call(p, "fmi2Test", Op::Any, |_| panic!("boom"));
     assert_eq!(s, fmi2Error);
-    let inst = unsafe { Box::from_raw(p) };
-    assert_eq!(inst.mode, Mode::Error);
+    assert_eq!(inner(p).mode, Mode::Error);
+    unsafe { common::fmi2FreeInstance(p) };
 }
 
 #[test]
 fn calls_outside_their_states_are_refused() {
     let p = instance();
     let mut ran = false;
-    let s = call(p as fmi2Component, "fmi2DoStep", Op::DoStep, |_| {
+    let s = call(p, "fmi2DoStep", Op::DoStep, |_| {
         ran = true;
         Status::Ok
     });
@@ -32,7 +37,7 @@ fn calls_outside_their_states_are_refused() {
         call(std::ptr::null_mut(), "fmi2DoStep", Op::Any, |_| Status::Ok),
         fmi2Error
     );
-    drop(unsafe { Box::from_raw(p) });
+    unsafe { common::fmi2FreeInstance(p) };
 }
 
 /// In the modes both interfaces share (initialisation, terminated, error)
@@ -42,10 +47,10 @@ fn calls_outside_their_states_are_refused() {
 #[test]
 fn calls_of_the_other_interface_are_refused() {
     let p = instance();
-    unsafe { (*p).mode = Mode::InitializationMode };
+    inner(p).mode = Mode::InitializationMode;
     let mut ran = false;
     let s = call(
-        p as fmi2Component,
+        p,
         "fmi2GetContinuousStates",
         Op::GetModelExchangeValues,
         |_| {
@@ -55,25 +60,25 @@ fn calls_of_the_other_interface_are_refused() {
     );
     assert_eq!((s, ran), (fmi2Error, false));
     // The mode is kept: a refused call changes nothing.
-    assert_eq!(unsafe { (*p).mode }, Mode::InitializationMode);
+    assert_eq!(inner(p).mode, Mode::InitializationMode);
     let me = instance_for(Interface::ModelExchange);
-    unsafe { (*me).mode = Mode::InitializationMode };
+    inner(me).mode = Mode::InitializationMode;
     let s = call(
-        me as fmi2Component,
+        me,
         "fmi2SetRealInputDerivatives",
         Op::SetInputDerivatives,
         |_| Status::Ok,
     );
     assert_eq!(s, fmi2Error);
     let s = call(
-        me as fmi2Component,
+        me,
         "fmi2GetContinuousStates",
         Op::GetModelExchangeValues,
         |_| Status::Ok,
     );
     assert_eq!(s, fmi2OK);
-    drop(unsafe { Box::from_raw(p) });
-    drop(unsafe { Box::from_raw(me) });
+    unsafe { common::fmi2FreeInstance(p) };
+    unsafe { common::fmi2FreeInstance(me) };
 }
 
 /// A count no list of this interface has (an importer's garbage) is
@@ -82,14 +87,40 @@ fn calls_of_the_other_interface_are_refused() {
 /// allocation of 26 TB, one of 2^64 - 1 panicked; the instance goes on.
 #[test]
 fn an_implausible_count_is_refused_and_the_instance_goes_on() {
-    let p = instance() as fmi2Component;
+    let p = instance();
     let names = [c"logAll".as_ptr()];
     for n in [1usize << 40, usize::MAX] {
         let s = unsafe { common::fmi2SetDebugLogging(p, fmi2True, n, names.as_ptr()) };
         assert_eq!(s, fmi2Error, "{n}");
-        assert_eq!(unsafe { (*(p as *mut Instance)).mode }, Mode::Instantiated);
+        assert_eq!(inner(p).mode, Mode::Instantiated);
     }
     let s = unsafe { common::fmi2SetDebugLogging(p, fmi2True, 1, names.as_ptr()) };
     assert_eq!(s, fmi2OK);
     unsafe { common::fmi2FreeInstance(p) };
+}
+
+/// A call on a freed instance, a second fmi2FreeInstance among them, is
+/// refused instead of reading freed memory (each crashed the process:
+/// fmi2GetReal, fmi2DoStep and fmi2Terminate with SIGSEGV,
+/// fmi2SetupExperiment and a second free in glibc's heap checks).
+#[test]
+fn calls_on_a_freed_instance_are_refused() {
+    use crate::fmi2::exports::*;
+    let p = instance();
+    unsafe { fmi2FreeInstance(p) };
+    let vr = [0u32];
+    let mut out = [0.0];
+    unsafe {
+        assert_eq!(fmi2GetReal(p, vr.as_ptr(), 1, out.as_mut_ptr()), fmi2Error);
+        assert_eq!(fmi2DoStep(p, 0.0, 1e-3, fmi2True), fmi2Error);
+        assert_eq!(
+            fmi2SetupExperiment(p, fmi2False, 0.0, 0.0, fmi2False, 0.0),
+            fmi2Error
+        );
+        assert_eq!(fmi2Reset(p), fmi2Error);
+        assert_eq!(fmi2Terminate(p), fmi2Error);
+        fmi2FreeInstance(p);
+    }
+    assert!(instance_of(p).is_null());
+    assert!(instance_of(std::ptr::null_mut()).is_null());
 }

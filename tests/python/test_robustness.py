@@ -373,6 +373,20 @@ def test_null_arrays_and_unknown_references(model):
     inst.free()
 
 
+def test_calls_on_a_freed_instance_are_refused(model):
+    """FMI 2.0 leaves a call on a freed instance undefined; here it is
+    refused (each of these crashed the process before), and freeing it
+    again does nothing: `inst.free()` below frees it a second time."""
+    inst = started(model)
+    f = inst.fmu
+    f.fmi2FreeInstance(f.component)
+    probe = inst.vr(model.probe)
+    for call in (lambda: f.getReal([probe]), lambda: f.doStep(0.0, model.dt), lambda: f.reset(),
+                 lambda: f.setupExperiment(startTime=0.0), lambda: f.terminate()):
+        assert status_of(call) == fmi2Error
+    inst.free()
+
+
 def test_every_call_in_a_wrong_state_is_refused(model):
     inst = harness.Instance(model.fmu)
     f = inst.fmu
