@@ -36,12 +36,13 @@ use types::*;
 pub(crate) type Instance = instance::Instance<Component>;
 
 /// What fmi2Instantiate hands out as the fmi2Component. fmi2FreeInstance
-/// frees the instance but keeps this handle, marked freed, for the rest of
-/// the process: a call on a freed instance (an importer's use after free,
-/// or a second fmi2FreeInstance) then finds the mark and is refused with
-/// fmi2Error, where reading the freed instance would crash. That costs 16
-/// bytes per instantiation, never returned; the mark also turns away most
-/// pointers that are no handle at all.
+/// frees the instance but keeps this handle, marked freed: a call on a
+/// freed instance (an importer's use after free, or a second
+/// fmi2FreeInstance) then finds the mark and is refused with fmi2Error,
+/// where reading the freed instance would crash. A freed handle is reused
+/// only after `REUSE_AFTER` later frees, so that the memory stays bounded
+/// and reachable (no leak), and a stale handle is caught for as long as
+/// that; the mark also turns away most pointers that are no handle at all.
 #[repr(C)]
 pub(crate) struct Handle {
     /// NULL once freed.
@@ -52,12 +53,42 @@ pub(crate) struct Handle {
 const LIVE: u64 = 0x4448_5469_6e73_7431;
 const FREED: u64 = 0x4448_5466_7265_6564;
 
+/// Freed handles, oldest first (as addresses: a raw pointer is not Send).
+/// The one process-wide state of the crate, and no model state: an
+/// allocator of 16-byte handles, touched only by fmi2Instantiate and
+/// fmi2FreeInstance, through which instances cannot affect each other.
+static FREED_HANDLES: std::sync::Mutex<std::collections::VecDeque<usize>> =
+    std::sync::Mutex::new(std::collections::VecDeque::new());
+const REUSE_AFTER: usize = 64;
+
+fn freed_handles() -> std::sync::MutexGuard<'static, std::collections::VecDeque<usize>> {
+    // A panic while it was held cannot leave the queue inconsistent.
+    FREED_HANDLES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 pub(crate) fn new_handle(inst: Instance) -> fmi2Component {
     let instance = Box::into_raw(Box::new(inst));
-    Box::into_raw(Box::new(Handle {
-        instance,
-        mark: LIVE,
-    })) as fmi2Component
+    let old = {
+        let mut q = freed_handles();
+        if q.len() > REUSE_AFTER {
+            q.pop_front()
+        } else {
+            None
+        }
+    };
+    let h = match old {
+        Some(a) => a as *mut Handle,
+        None => Box::into_raw(Box::new(Handle {
+            instance: std::ptr::null_mut(),
+            mark: FREED,
+        })),
+    };
+    // SAFETY: a new handle, or a freed one that nothing else holds now.
+    unsafe {
+        (*h).instance = instance;
+        (*h).mark = LIVE;
+    }
+    h as fmi2Component
 }
 
 /// The live instance behind `c`; NULL for NULL, a freed instance or a
@@ -85,13 +116,14 @@ pub(crate) fn instance_of_handle(c: fmi2Component) -> *mut Instance {
 }
 
 /// Frees the instance behind `c`, if it is live, and marks the handle
-/// freed; the handle itself stays.
+/// freed; the handle itself waits for reuse.
 pub(crate) unsafe fn free_handle(c: fmi2Component) {
     if let Some(h) = (c as *mut Handle).as_mut() {
         if h.mark == LIVE {
             h.mark = FREED;
             let inst = std::mem::replace(&mut h.instance, std::ptr::null_mut());
             drop(Box::from_raw(inst));
+            freed_handles().push_back(c as usize);
         }
     }
 }

@@ -124,3 +124,20 @@ fn calls_on_a_freed_instance_are_refused() {
     assert!(instance_of(p).is_null());
     assert!(instance_of(std::ptr::null_mut()).is_null());
 }
+
+/// A freed handle is not handed out again at once: a stale one is still
+/// refused after many instances came and went (the memory is reused only
+/// after `REUSE_AFTER` later frees, so it stays bounded and is no leak).
+#[test]
+fn a_freed_handle_is_refused_while_others_come_and_go() {
+    use crate::fmi2::exports::*;
+    let p = instance();
+    unsafe { fmi2FreeInstance(p) };
+    for _ in 0..REUSE_AFTER / 2 {
+        let q = instance();
+        assert_ne!(q, p);
+        unsafe { fmi2FreeInstance(q) };
+    }
+    assert!(instance_of(p).is_null());
+    assert_eq!(unsafe { fmi2Reset(p) }, fmi2Error);
+}
