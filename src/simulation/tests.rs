@@ -827,3 +827,37 @@ fn a_controller_far_from_time_zero_samples_once_a_period() {
         assert_eq!(c, before);
     }
 }
+
+/// The start-up from start time `t0`: the simulation `steps` ms in, and every
+/// switching's indicator and time (less t0) on the way.
+fn startup_from(t0: f64, steps: usize) -> (Sim, Vec<(usize, f64)>) {
+    let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
+    sim.setup(Some(1e-6), t0, None).unwrap();
+    set_reals(&mut sim, &[vr::PUMP_SPEED], &[151.42476590302803]).unwrap();
+    sim.initialize().unwrap();
+    let mut events = Vec::new();
+    for k in 0..steps {
+        sim.do_step(t0 + k as f64 * 1e-3, 1e-3).unwrap();
+        let e = sim.events;
+        events.extend(e.first[..e.count.min(8)].iter().map(|&(i, t)| (i, t - t0)));
+    }
+    (sim, events)
+}
+
+/// Far from t = 0 a switching is where it is near it, to the time's
+/// rounding: a step to it is taken unless it is a few rounding steps
+/// away (1e-13 |t| put the relief valve's reseating 47.5 us early at 1e9).
+#[test]
+fn switchings_far_from_time_zero_are_where_they_are_near_it() {
+    let (_, near) = startup_from(0.0, 30);
+    assert!(near.len() >= 2, "{near:?}");
+    for t0 in [1e6, 5e8, 1e9] {
+        let (_, far) = startup_from(t0, 30);
+        assert_eq!(far.len(), near.len(), "t0 = {t0}: {far:?} against {near:?}");
+        for (a, b) in far.iter().zip(&near) {
+            assert_eq!(a.0, b.0, "t0 = {t0}");
+            assert!((a.1 - b.1).abs() < 4e-6, "t0 = {t0}: {a:?} against {b:?}");
+        }
+    }
+}
+

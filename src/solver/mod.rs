@@ -520,7 +520,11 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
                 continue;
             };
             let h = self.trial.h;
-            if theta * h > 1e-13 * start.t0.abs().max(1.0) {
+            // A step to the event, unless it is where the step began to
+            // rounding: within 1e-13 s, or far from t = 0 a few rounding
+            // steps of the time (1e-13 |t| would be 100 us at t = 1e9, a
+            // switching that much early).
+            if theta * h > 1e-13_f64.max(16.0 * f64::EPSILON * start.t0.abs()) {
                 self.end_at_event(sys, &start, theta * h)?;
                 switches_here = 0;
             } else {
