@@ -711,10 +711,11 @@ where
 
     /// fmi2GetRealOutputDerivatives: the first time derivative of Real
     /// output `vr` at the communication time, with the inputs' rates set
-    /// for the next step. A state's is its right-hand side; any other's
-    /// a difference along the trajectory (states, quadratures, time and
-    /// ramping inputs moved together), to about 1e-7 of its scale. The
-    /// difference is one-sided, forwards: what a master extrapolates over
+    /// for the next step. A state's or an integral's is its right-hand
+    /// side; any other's a difference along the trajectory (states,
+    /// quadratures, time and ramping inputs moved together) over 1e-7
+    /// max(|t|, 1) s, at most 1e-6 s, and at least 64 rounding steps of the
+    /// time. The difference is one-sided, forwards: what a master extrapolates over
     /// the next step is the right derivative, and it differs from the left
     /// one where an input sits at its clamp (valve_opening = 1, say).
     pub fn output_derivative(&mut self, vr: u32, order: i32) -> Result<f64, String> {
@@ -731,10 +732,22 @@ where
         let states = MODELS[self.model_index].states;
         let d = self.at_time(|s| {
             let (dx, dq) = s.model.rhs(s.time, &s.x);
-            if let Some(i) = states.iter().position(|&st| st == vr).filter(|&i| i < N) {
-                return dx[i];
+            // A state's, an integral's (Model Exchange's states after the
+            // N implicit ones) exactly: a difference of an integral loses
+            // digits as it grows.
+            match states.iter().position(|&st| st == vr) {
+                Some(i) if i < N => return dx[i],
+                Some(i) if i < N + Q => return dq[i - N],
+                _ => {}
             }
-            let h = 1e-7 * s.time.abs().max(1.0);
+            // Short against the fastest dynamics (1e-7 |t| was 0.1 s at
+            // t = 1e6, longer than a valve's lag), yet many rounding steps
+            // of the time, and one it represents exactly: time, state and
+            // ramping inputs move by the same amount.
+            let want = (1e-7 * s.time.abs().max(1.0))
+                .min(1e-6)
+                .max(64.0 * f64::EPSILON * s.time.abs());
+            let h = (s.time + want) - s.time;
             let at = |k: f64| {
                 let (t, x, q) = (s.time + k * h, s.x + dx * (k * h), s.q + dq * (k * h));
                 // The peaks of a step that starts here: the running maximum

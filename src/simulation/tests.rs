@@ -861,3 +861,25 @@ fn switchings_far_from_time_zero_are_where_they_are_near_it() {
     }
 }
 
+/// An output that is not a state has the same derivative far from t = 0 as
+/// near it: its difference step does not grow with the time (1e-7 |t| was
+/// 0.1 s at 1e6 and missed valve_flow's slope by a quarter).
+#[test]
+fn output_derivatives_far_from_time_zero_are_those_near_it() {
+    let slopes = |t0: f64| {
+        let (mut sim, _) = startup_from(t0, 10);
+        [vr::VALVE_FLOW, vr::RELIEF_FLOW, vr::EFFICIENCY]
+            .map(|v| sim.output_derivative(v, 1).unwrap())
+    };
+    let near = slopes(0.0);
+    assert!(near.iter().all(|d| d.abs() > 1e-6), "{near:?}");
+    for t0 in [1e3, 1e6, 1e9] {
+        for (a, b) in slopes(t0).iter().zip(&near) {
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1e-9),
+                "t0 = {t0}: {a} against {b}"
+            );
+        }
+    }
+}
+
