@@ -265,6 +265,23 @@ pub fn check_experiment(
     Ok(())
 }
 
+/// Whether a step's communication point `t` is the FMU's time `now`, to a
+/// master's rounding: within 1e-9 of the time (1e-9 s near t = 0), but no
+/// more than a millionth of the step `h` and never less than 16 rounding
+/// steps of the time. That is enough: the FMU's time after a step is the
+/// master's point plus the step, so a master that forms its points another
+/// way (t0 + k h) differs from it by a rounding or two, never by a sum of
+/// them. (1e-9 |t| alone let a point 1 ms off pass at t = 1e6.) False for a
+/// non-finite `t`. (`if` rather than f64::max: the time is finite, and this
+/// runs on every doStep.)
+#[inline(always)]
+pub fn is_now(now: f64, t: f64, h: f64) -> bool {
+    let a = now.abs();
+    let scale = if a > 1.0 { a } else { 1.0 };
+    let slack = (1e-9 * scale).min(1e-6 * h).max(16.0 * f64::EPSILON * a);
+    (t - now).abs() <= slack
+}
+
 /// Why a Co-Simulation step to `t_end` may not be taken under the
 /// experiment's `stop` time, if it may not: FMI 2.0 (2.1.6) wants an
 /// error once the importer computes past a defined stop time. A master's

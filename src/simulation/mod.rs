@@ -515,7 +515,7 @@ where
         if self.step_within(t, h).is_some() {
             return Ok(());
         }
-        if !(h > 0.0 && h <= f64::MAX && self.is_now(t) && t + h > self.time)
+        if !(h > 0.0 && h <= f64::MAX && self.is_now(t, h) && t + h > self.time)
             || crate::instance::past_stop(self.stop_time, t + h).is_some()
         {
             return Err(self.refusal(t, h));
@@ -536,7 +536,7 @@ where
             && h > 0.0
             && t_end <= self.integrator.t
             && self.stop_time.is_none_or(|stop| t_end <= stop)
-            && self.is_now(t)
+            && self.is_now(t, h)
             && t_end > self.time
             // (A switching to report goes the long way, which logs it.)
             && (self.ahead.count == 0 || self.ahead.first[0].1 > t_end);
@@ -581,14 +581,10 @@ where
         self.inputs_touched = true;
     }
 
-    /// Whether `t` is the FMU's time, to rounding (a master may sum its
-    /// steps differently). False for a non-finite `t`. (`if` rather than
-    /// f64::max: the time is finite, and this runs on every doStep.)
+    /// Whether `t`, the point of a step `h`, is the FMU's time, to rounding.
     #[inline(always)]
-    fn is_now(&self, t: f64) -> bool {
-        let a = self.time.abs();
-        let scale = if a > 1.0 { a } else { 1.0 };
-        (t - self.time).abs() <= 1e-9 * scale
+    fn is_now(&self, t: f64, h: f64) -> bool {
+        crate::instance::is_now(self.time, t, h)
     }
 
     #[cold]
@@ -596,7 +592,7 @@ where
     fn refusal(&self, t: f64, h: f64) -> StepFailure {
         let reason = if !(h.is_finite() && h > 0.0) {
             format!("communication step {h:?} must be positive and finite")
-        } else if !self.is_now(t) {
+        } else if !self.is_now(t, h) {
             format!(
                 "communication point {t:?} does not match the FMU's time {:?}",
                 self.time

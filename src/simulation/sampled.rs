@@ -111,18 +111,18 @@ impl SampledSimulation {
         Ok(())
     }
 
-    /// Whether `t` is the FMU's time, to rounding.
-    fn is_now(&self, t: f64) -> bool {
-        (t - self.time).abs() <= 1e-9 * self.time.abs().max(1.0)
+    /// Whether `t`, the point of a step `h`, is the FMU's time, to rounding.
+    fn is_now(&self, t: f64, h: f64) -> bool {
+        crate::instance::is_now(self.time, t, h)
     }
 
     /// Advance from `t` by `h`: every sample in (t, t + h], the one at the
     /// end included (to rounding), with the input of this step.
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
-        if !(h.is_finite() && h > 0.0 && self.is_now(t)) {
+        if !(h.is_finite() && h > 0.0 && self.is_now(t, h)) {
             return Err(StepFailure {
                 kind: FailureKind::Refused,
-                reason: if self.is_now(t) {
+                reason: if self.is_now(t, h) {
                     format!("communication step {h:?} must be positive and finite")
                 } else {
                     format!(

@@ -883,3 +883,29 @@ fn output_derivatives_far_from_time_zero_are_those_near_it() {
     }
 }
 
+/// A communication point off by a good part of the step is refused far
+/// from t = 0 as near it (1e-9 |t| let one 0.9 ms off pass at 1e6), while a
+/// master's rounding passes.
+#[test]
+fn a_communication_point_off_by_part_of_a_step_is_refused_far_from_time_zero() {
+    for t0 in [0.0, 1e6, 1e9] {
+        let (mut sim, _) = startup_from(t0, 30);
+        let now = sim.time;
+        let e = sim.do_step(now + 0.9e-3, 1e-3).unwrap_err();
+        assert!(
+            e.reason.contains("does not match"),
+            "t0 = {t0}: {}",
+            e.reason
+        );
+        let e = sim.do_step(now - 0.9e-3, 1e-3).unwrap_err();
+        assert!(
+            e.reason.contains("does not match"),
+            "t0 = {t0}: {}",
+            e.reason
+        );
+        assert_eq!(sim.time, now);
+        let rounded = now + 2.0 * (now.next_up() - now);
+        sim.do_step(rounded, 1e-3).unwrap();
+    }
+}
+
