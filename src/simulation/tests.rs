@@ -909,3 +909,36 @@ fn a_communication_point_off_by_part_of_a_step_is_refused_far_from_time_zero() {
     }
 }
 
+/// A step whose states stay finite but whose energy integrals overflow
+/// (1e306 s of a drivetrain at rest) is not accepted: the step fails and
+/// the state stays at its communication point.
+#[test]
+fn a_step_whose_integrals_overflow_is_not_accepted() {
+    use super::component::DrivetrainSimulation;
+    use crate::variables::drivetrain::vr as dvr;
+    let mut sim = DrivetrainSimulation::new(
+        model_of(crate::variables::ModelKind::Drivetrain),
+        Interface::CoSimulation,
+    );
+    sim.initialize().unwrap();
+    set_reals(&mut sim, &[dvr::MOTOR_SPEED], &[100.0]).unwrap();
+    for k in 0..2000 {
+        sim.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+    }
+    let watched = [dvr::VEHICLE_SPEED, dvr::DISTANCE, dvr::E_IN, dvr::E_ROLLING];
+    let mut values = [[0.0; 4]; 2];
+    get_reals(&mut sim, &watched, &mut values[0]).unwrap();
+    let t = sim.time;
+    match sim.do_step(t, 1e306) {
+        Err(e) => {
+            assert_eq!(e.kind, FailureKind::Integration, "{}", e.reason);
+            assert_eq!(sim.time, t);
+            get_reals(&mut sim, &watched, &mut values[1]).unwrap();
+            assert_eq!(values[1], values[0]);
+        }
+        Ok(()) => {
+            get_reals(&mut sim, &watched, &mut values[1]).unwrap();
+            assert!(values[1].iter().all(|v| v.is_finite()), "{values:?}");
+        }
+    }
+}

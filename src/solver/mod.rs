@@ -108,7 +108,8 @@ pub enum SolverError {
     TooManySteps { t: f64 },
     /// Modes keep switching without time advancing.
     Chattering { t: f64, indicator: usize },
-    /// A state became NaN or infinite, or blew up (`BLOW_UP`).
+    /// A state became NaN or infinite, or blew up (`BLOW_UP`), or an integral
+    /// overflowed.
     NotFinite { t: f64 },
 }
 
@@ -138,7 +139,7 @@ impl std::fmt::Display for SolverError {
                 "event indicator {indicator} keeps switching without time advancing at t = {t:?} s"
             ),
             SolverError::NotFinite { t } => {
-                write!(f, "the state became NaN, infinite or blew up at t = {t:?} s")
+                write!(f, "the state became NaN, infinite or blew up, or an integral overflowed, at t = {t:?} s")
             }
         }
     }
@@ -515,7 +516,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             self.controlled_step(sys, &start)?;
             let Some((theta, k)) = Self::first_crossing(sys, &start, &self.trial) else {
                 switches_here = 0;
-                self.keep_step(sys, &start);
+                self.keep_step(sys, &start)?;
                 (self.fx, self.fq, self.f_valid) = (self.trial.f1x, self.trial.f1q, true);
                 continue;
             };
@@ -736,8 +737,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         if !self.trial_sound() {
             return Err(SolverError::NotFinite { t: s.t0 });
         }
-        self.keep_step(sys, s);
-        Ok(())
+        self.keep_step(sys, s)
     }
 
     /// One Rosenbrock step of size h from `s` into `self.trial`, with the
@@ -767,8 +767,10 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
 
     /// Keep the step in `self.trial` from `s`: the state, its continuous
     /// output, and the quadratures integrated over it from their integrand
-    /// at the step's start, inner Lobatto nodes and end.
-    fn keep_step<S, const M: usize>(&mut self, sys: &S, s: &Start<N, Q>)
+    /// at the step's start, inner Lobatto nodes and end. Fails, the step
+    /// kept, if a quadrature overflows (finite states over an absurd step,
+    /// 1e306 s say): the caller goes back to its communication point.
+    fn keep_step<S, const M: usize>(&mut self, sys: &S, s: &Start<N, Q>) -> Result<(), SolverError>
     where
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
@@ -798,6 +800,12 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         self.x = r.x;
         if tracking {
             self.locate_step_maxima::<S, M>(&s.f0x);
+        }
+        // (One sum: it is finite only if every quadrature is.)
+        if self.q.sum().is_finite() {
+            Ok(())
+        } else {
+            Err(SolverError::NotFinite { t: t0 })
         }
     }
 
