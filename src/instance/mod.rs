@@ -272,14 +272,13 @@ pub fn check_experiment(
 /// master's point plus the step, so a master that forms its points another
 /// way (t0 + k h) differs from it by a rounding or two, never by a sum of
 /// them. (1e-9 |t| alone let a point 1 ms off pass at t = 1e6.) False for a
-/// non-finite `t`. (`if` rather than f64::max: the time is finite, and this
-/// runs on every doStep.)
+/// non-finite `t`. (Comparisons rather than f64::min and max, the usual
+/// case first: this runs on every doStep.)
 #[inline(always)]
 pub fn is_now(now: f64, t: f64, h: f64) -> bool {
     let a = now.abs();
-    let scale = if a > 1.0 { a } else { 1.0 };
-    let slack = (1e-9 * scale).min(1e-6 * h).max(16.0 * f64::EPSILON * a);
-    (t - now).abs() <= slack
+    let d = (t - now).abs();
+    d <= 16.0 * f64::EPSILON * a || (d <= 1e-9 * if a > 1.0 { a } else { 1.0 } && d <= 1e-6 * h)
 }
 
 /// Why a Co-Simulation step to `t_end` may not be taken under the
