@@ -6,7 +6,8 @@ random numbers), so the difference of two strategies is taken within a
 draw; a draw in which a strategy's run failed is left out of the
 differences that involve that strategy (and counted).  Intervals are the
 5th and 95th percentiles of the draws (linear interpolation between order
-statistics); how well a few hundred draws fix those ends is bootstrapped
+statistics); how well a few hundred draws fix those ends is a
+distribution-free confidence range from the order statistics
 (`end_ranges`).
 """
 
@@ -39,13 +40,29 @@ def interval(values, level=LEVEL):
     return float(np.quantile(v, a)), float(np.quantile(v, 1 - a))
 
 
-def end_ranges(values, level=LEVEL, resamples=2000, seed=20261216):
-    """The central `level` ranges of the interval's two ends over bootstrap
-    resamples of the draws: ((lo of lo, hi of lo), (lo of hi, hi of hi))."""
-    v = np.asarray(values, float)
-    rng = np.random.default_rng(seed)
-    ends = np.array([interval(rng.choice(v, v.size), level) for _ in range(resamples)])
-    return tuple(interval(ends[:, i], level) for i in (0, 1))
+def quantile_range(values, p, confidence=LEVEL):
+    """Where the p-quantile of the distribution the draws come from lies,
+    with at least about `confidence`: between two order statistics of the
+    draws, chosen by the binomial law of how many draws fall below it. It
+    assumes nothing of the distribution; a percentile bootstrap of the same
+    draws (tried first) covered only 83 to 89 % where it claimed 90 %, with
+    200 draws of known distributions."""
+    from scipy.stats import binom
+
+    v = np.sort(np.asarray(values, float))
+    n = v.size
+    a = (1 - confidence) / 2
+    j = int(max(binom.ppf(a, n, p), 1))  # 1-based: X_(j) <= the quantile ...
+    k = int(min(binom.ppf(1 - a, n, p) + 1, n))  # ... <= X_(k)
+    return float(v[j - 1]), float(v[k - 1])
+
+
+def end_ranges(values, level=LEVEL, confidence=LEVEL):
+    """The Monte Carlo error of the `level` interval's two ends: where each
+    end of the distribution's interval lies, with `confidence`, from these
+    draws: ((lo of lo, hi of lo), (lo of hi, hi of hi))."""
+    a = (1 - level) / 2
+    return quantile_range(values, a, confidence), quantile_range(values, 1 - a, confidence)
 
 
 def summary(values, nominal=None, level=LEVEL):
@@ -85,6 +102,7 @@ def differences(metrics, nominal, tag="mc", pairs=PAIRS, quantities=QUANTITIES):
             nom = nominal[x][q] - nominal[y][q] if x in nominal and y in nominal else None
             s = summary(d, nom)
             s["lo_range"], s["hi_range"] = end_ranges(d)
+            s["above"] = float(np.mean(d > 0))
             rel = d / base
             nom_rel = nom / nominal[y][q] if nom is not None else None
             s["relative"] = summary(rel, nom_rel)

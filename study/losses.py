@@ -76,7 +76,8 @@ RANGES = (
     Range("gear_pump_friction_scale",
           source="one factor on the gear pumps' three friction coefficients, over the range that keeps their "
                  "hydro-mechanical efficiency within the published 80-93 % of external gear pumps (Michael, "
-                 "Khalid, Wanke, SAE 2012-01-2041; docs/model.md §9.2) at 50 and at 190 bar, 1475 rpm"),
+                 "Khalid, Wanke, SAE 2012-01-2041; docs/model.md §9.2) at 50 and at 190 bar, 1475 rpm, at the "
+                 "nominal viscosity (with the viscosity drawn as well, about 77 to 94 %)"),
     Range("gear_pump_slip", rel=0.3, source="assumed ±30 % (docs/model.md §9.2 gives no range)"),
     Range("unloading_valve_pressure_drop", 3e5, 8e5,
           source="poppet valves of this size drop 3-8 bar at rated flow (docs/model.md §9.3)"),

@@ -680,12 +680,29 @@ def _largest_terms(M, x, y, n=3):
 
 
 def _diff_verdict(s, x, y, what):
+    """The verdict on x - y, and whether the draws are enough to give it:
+    an end of the interval whose own Monte Carlo error (`lo_range`,
+    `hi_range`) reaches across zero could turn it with other draws."""
+    share = f"({x}) exceeds ({y}) in {100 * s['above']:.1f} % of the draws" if "above" in s else ""
+    lo_r, hi_r = s.get("lo_range"), s.get("hi_range")
+
+    def narrowly(end, r):
+        return (f", narrowly: with {s['n']} draws the {end} percentile could lie anywhere from {r[0] * KJ:+.1f} to "
+                f"{r[1] * KJ:+.1f} kJ, across zero, so other draws could turn this verdict ({share})")
+
     if s["lo"] > 0:
-        return f"({x}) takes more {what} than ({y}) in at least 95 % of the draws"
+        v = f"({x}) takes more {what} than ({y}) in at least 95 % of the draws"
+        return v + (narrowly("5th", lo_r) if lo_r and lo_r[0] <= 0 else f" ({share})" if share else "")
     if s["hi"] < 0:
-        return f"({x}) takes less {what} than ({y}) in at least 95 % of the draws"
-    return (f"the 90 % interval contains zero: within the loss coefficients' uncertainty the model cannot tell "
-            f"({x}) from ({y}) on {what}")
+        v = f"({x}) takes less {what} than ({y}) in at least 95 % of the draws"
+        return v + (narrowly("95th", hi_r) if hi_r and hi_r[1] >= 0 else f" ({share})" if share else "")
+    v = (f"the 90 % interval contains zero: within the loss coefficients' uncertainty the model cannot tell "
+         f"({x}) from ({y}) on {what}")
+    if lo_r and lo_r[1] > 0:
+        return v + narrowly("5th", lo_r)
+    if hi_r and hi_r[0] < 0:
+        return v + narrowly("95th", hi_r)
+    return v + (f" ({share})" if share else "")
 
 
 def _diff_cells(s):
@@ -749,9 +766,11 @@ def headline(M, P, mc):
                     f"{s['lo'] * KJ:+.1f} to {s['hi'] * KJ:+.1f} kJ ({100 * s['relative']['lo']:+.1f} to "
                     f"{100 * s['relative']['hi']:+.1f} %)"
                     + ("" if s.get("nominal_inside", True) else "; the nominal run lies outside the interval")
-                    + (f"; with {s['n']} draws its ends are known to about {s['lo_range'][0] * KJ:+.1f} to "
-                       f"{s['lo_range'][1] * KJ:+.1f} and {s['hi_range'][0] * KJ:+.1f} to {s['hi_range'][1] * KJ:+.1f}"
-                       " kJ (90 % of bootstrap resamples of the draws)" if "lo_range" in s else "") + ".")
+                    + (f"; its ends' Monte Carlo error: with {s['n']} draws the 5th percentile lies within "
+                       f"{s['lo_range'][0] * KJ:+.1f} to {s['lo_range'][1] * KJ:+.1f} kJ and the 95th within "
+                       f"{s['hi_range'][0] * KJ:+.1f} to {s['hi_range'][1] * KJ:+.1f} kJ, with 90 % confidence "
+                       "(distribution-free, from the draws' order statistics; another set of draws gives other "
+                       "ends, about that far apart)" if "lo_range" in s else "") + ".")
         lines.append("")
     return "\n".join(lines)
 

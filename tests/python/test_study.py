@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 import harness  # noqa: E402
 from study import analysis, controllers, duty_cycle, losses, runner, sweep  # noqa: E402
 from study import study as study_main  # noqa: E402
+from study import report as study_report  # noqa: E402
 
 # The paper's data, restated here so that the tests do not take it from the study.
 CM3_REV = 1e-6 / (2 * math.pi)
@@ -392,9 +393,39 @@ def test_intervals_and_paired_differences():
     d = analysis.differences(ms, {"a": {"E_electric": 250.0, "E_hydraulic": 1.0},
                                   "c": {"E_electric": 50.0, "E_hydraulic": 1.0}}, pairs=[("a", "c")])
     assert not d[("a", "c", "E_electric")]["nominal_inside"]
+    # the ends' Monte Carlo error brackets them; every draw has a > c
+    assert s["lo_range"][0] <= s["lo"] <= s["lo_range"][1] and s["hi_range"][0] <= s["hi"] <= s["hi_range"][1]
+    assert s["above"] == 1.0
     x = np.linspace(0, 1, 50)
     assert analysis.rank_correlation(x, np.exp(3 * x)) == pytest.approx(1.0)
     assert analysis.rank_correlation(x, -x ** 3) == pytest.approx(-1.0)
+
+
+def test_an_interval_ends_confidence_range_covers_it_as_often_as_it_says():
+    # 200 draws of known distributions, 400 times: the 5th and 95th
+    # percentiles' ranges hold the true ones in about 90 % of the sets (a
+    # percentile bootstrap held them in 83 to 89 %)
+    rng = np.random.default_rng(1)
+    for draw, q05, q95 in ((lambda: rng.normal(size=200), -1.6448536, 1.6448536),
+                           (lambda: rng.uniform(size=200), 0.05, 0.95)):
+        held = np.zeros(2)
+        for _ in range(400):
+            (a, b), (c, d) = analysis.end_ranges(draw())
+            held += (a <= q05 <= b, c <= q95 <= d)
+        assert np.all(held / 400 >= 0.87), held / 400
+
+
+def test_a_verdict_whose_end_could_cross_zero_says_so():
+    s = {"n": 200, "lo": 0.1e3, "hi": 5e3, "median": 2e3, "above": 0.96,
+         "lo_range": (-0.2e3, 0.4e3), "hi_range": (4e3, 6e3)}
+    v = study_report._diff_verdict(s, "b", "c", "energy")
+    assert "at least 95 %" in v and "narrowly" in v and "96.0 %" in v
+    s.update(lo=-0.1e3, lo_range=(-0.4e3, 0.2e3), above=0.93)
+    v = study_report._diff_verdict(s, "b", "c", "energy")
+    assert "contains zero" in v and "narrowly" in v
+    s.update(lo=-1e3, lo_range=(-1.5e3, -0.5e3), above=0.7)
+    v = study_report._diff_verdict(s, "b", "c", "energy")
+    assert "contains zero" in v and "narrowly" not in v and "70.0 %" in v
 
 
 # --- runs through the FMUs -------------------------------------------------
