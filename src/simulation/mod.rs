@@ -711,9 +711,10 @@ where
     /// side; any other's a difference along the trajectory (states,
     /// quadratures, time and ramping inputs moved together) over 1e-7
     /// max(|t|, 1) s, at most 1e-6 s, and at least 64 rounding steps of the
-    /// time. The difference is one-sided, forwards: what a master extrapolates over
-    /// the next step is the right derivative, and it differs from the left
-    /// one where an input sits at its clamp (valve_opening = 1, say).
+    /// time. The difference is one-sided, forwards: what a master
+    /// extrapolates over the next step is the right derivative, and it
+    /// differs from the left one where an input sits at its clamp
+    /// (valve_opening = 1, say).
     pub fn output_derivative(&mut self, vr: u32, order: i32) -> Result<f64, String> {
         let v = crate::instance::values::typed(self.model_index, vr, VarType::Real)?;
         if v.causality != Causality::Output {

@@ -801,7 +801,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         if tracking {
             self.locate_step_maxima::<S, M>(&s.f0x);
         }
-        // (One sum: it is finite only if every quadrature is.)
+        // (One sum: not finite if any quadrature is not, nor if together
+        // they come near overflowing, which is as useless.)
         if self.q.sum().is_finite() {
             Ok(())
         } else {
