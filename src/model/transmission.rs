@@ -856,6 +856,14 @@ impl Transmission {
         matches!(self.elements, Elements::States(_)) && self.k.pump.lag > 0.0
     }
 
+    /// Whether the swash plate's position lags its command: a state of the
+    /// importer's in Model Exchange, in closed form in Co-Simulation, with
+    /// the same partial derivatives in both (Co-Simulation's directional
+    /// derivatives by it, and of its rate, were 0).
+    fn position_lags(&self) -> bool {
+        self.pump == Pump::Variable && self.k.pump.lag > 0.0
+    }
+
     /// How many continuous states this transmission shows an importer.
     pub fn me_states(&self) -> usize {
         Y0 + usize::from(matches!(self.elements, Elements::States(_)))
@@ -883,7 +891,7 @@ impl Transmission {
         }
         // The swash plate: Q_p = w_p D_max y_d, its leakage and losses,
         // and T_d dy_d/dt = s - y_d.
-        if self.position_is_state() {
+        if self.position_lags() {
             let f = self.flows(t, x);
             let w_p = f.u.speed;
             let q = self.k.pump.displacements[0];
@@ -953,7 +961,7 @@ impl Transmission {
             }
         }
         // With the swash plate's position a state, the command moves its rate.
-        if self.position_is_state() && (0.0..=1.0).contains(&self.inputs.displacement_command) {
+        if self.position_lags() && (0.0..=1.0).contains(&self.inputs.displacement_command) {
             b[(Y0, U_COMMAND)] = 1.0 / self.k.pump.lag;
         }
         b
@@ -982,8 +990,8 @@ impl Transmission {
         let l = &self.k.lines;
         let f = self.flows(t, x);
         let (mut gx, mut gu) = ([0.0; NS], [0.0; NU]);
-        // A position that is a state moves the flow and torque through it.
-        let position_is_state = self.position_is_state();
+        // A position that lags moves the flow and torque through it.
+        let position_lags = self.position_lags();
         let q0 = self.k.pump.displacements[0];
         let gain = self.displacement_gain();
         let w = f.u.speed;
@@ -1013,7 +1021,7 @@ impl Transmission {
             vr::PUMP_FLOW => {
                 gu[U_SPEED] = f.disp;
                 gu[U_COMMAND] = w * gain;
-                if position_is_state {
+                if position_lags {
                     gx[Y0] = w * q0;
                 }
             }
@@ -1025,7 +1033,7 @@ impl Transmission {
             vr::PUMP_TORQUE => {
                 gx[PP] = f.disp;
                 gu[U_COMMAND] = x[PP] * gain;
-                if position_is_state {
+                if position_lags {
                     gx[Y0] = x[PP] * q0;
                 }
             }
@@ -1036,13 +1044,13 @@ impl Transmission {
                 let dt_dy0 = x[PP] * q0 + l.dfriction_dy[0] + l.didle_dy[0];
                 let (dt_ds, dt_dy) = (
                     dt_dy0 / self.params.max_displacement * gain,
-                    if position_is_state { dt_dy0 } else { 0.0 },
+                    if position_lags { dt_dy0 } else { 0.0 },
                 );
                 if v == vr::PUMP_SHAFT_TORQUE {
                     gx[PP] = s.dtorque_dp;
                     gu[U_SPEED] = dt_dw;
                     gu[U_COMMAND] = dt_ds;
-                    if position_is_state {
+                    if position_lags {
                         gx[Y0] = dt_dy;
                     }
                 } else {
@@ -1051,7 +1059,7 @@ impl Transmission {
                     gx[PP] = by_t * s.dtorque_dp;
                     gu[U_SPEED] = s.torque + by_t * dt_dw + s.drive.dmotor_dw;
                     gu[U_COMMAND] = by_t * dt_ds;
-                    if position_is_state {
+                    if position_lags {
                         gx[Y0] = by_t * dt_dy;
                     }
                 }
@@ -1103,7 +1111,7 @@ impl Transmission {
                     E_INVERTER_LOSS,
                 ],
             ),
-            vr::DISPLACEMENT if position_is_state => gx[Y0] = 1.0,
+            vr::DISPLACEMENT if position_lags => gx[Y0] = 1.0,
             // With an ideal swash plate the position is the clamped command.
             vr::DISPLACEMENT => gu[U_COMMAND] = gain / self.params.max_displacement,
             _ => return None,

@@ -942,3 +942,43 @@ fn a_step_whose_integrals_overflow_is_not_accepted() {
         }
     }
 }
+
+/// Co-Simulation's directional derivatives of the traditional transmission
+/// by its swash plate's position, and of the position's rate, are Model
+/// Exchange's: the position lags its command in both, in closed form here
+/// (they were 0 with fmi2OK).
+#[test]
+fn a_lagging_swash_plate_has_its_partial_derivatives_in_co_simulation() {
+    let mut sim = started(VARIABLE);
+    set_reals(&mut sim, &[vr::DISPLACEMENT_COMMAND], &[0.6]).unwrap();
+    for k in 0..20 {
+        sim.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+    }
+    set_reals(&mut sim, &[vr::DISPLACEMENT_COMMAND], &[0.3]).unwrap();
+    for k in 20..30 {
+        sim.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+    }
+    let lag = read(&mut sim, vr::DISPLACEMENT_TIME_CONSTANT);
+    assert!(lag > 0.0);
+    let dd = |sim: &mut Sim, unknown: u32, known: u32| {
+        let mut out = [0.0];
+        sim.directional_derivative(&[unknown], &[known], &[1.0], &mut out)
+            .unwrap();
+        out[0]
+    };
+    let by_command = dd(&mut sim, vr::DER_DISPLACEMENT, vr::DISPLACEMENT_COMMAND);
+    let by_position = dd(&mut sim, vr::DER_DISPLACEMENT, vr::DISPLACEMENT);
+    assert!((by_command - 1.0 / lag).abs() < 1e-12 / lag, "{by_command}");
+    assert!(
+        (by_position + 1.0 / lag).abs() < 1e-12 / lag,
+        "{by_position}"
+    );
+    // The flow follows the position: w_p D_max.
+    let speed = read(&mut sim, vr::PUMP_SPEED);
+    let d_max = read(&mut sim, vr::MAX_DISPLACEMENT);
+    let flow = dd(&mut sim, vr::PUMP_FLOW, vr::DISPLACEMENT);
+    assert!(
+        (flow - speed * d_max).abs() < 1e-9 * speed * d_max,
+        "{flow}"
+    );
+}
