@@ -857,9 +857,9 @@ impl Transmission {
     }
 
     /// Whether the swash plate's position lags its command: a state of the
-    /// importer's in Model Exchange, in closed form in Co-Simulation, with
-    /// the same partial derivatives in both (Co-Simulation's directional
-    /// derivatives by it, and of its rate, were 0).
+    /// importer's in Model Exchange, in closed form in Co-Simulation. Its
+    /// partial derivatives are the same in both, and Co-Simulation's
+    /// directional derivatives need them too.
     fn position_lags(&self) -> bool {
         self.pump == Pump::Variable && self.k.pump.lag > 0.0
     }
@@ -960,7 +960,7 @@ impl Transmission {
                 b[(NX + r, c)] = bq[(r, c)];
             }
         }
-        // With the swash plate's position a state, the command moves its rate.
+        // With the swash plate's position lagging, the command moves its rate.
         if self.position_lags() && (0.0..=1.0).contains(&self.inputs.displacement_command) {
             b[(Y0, U_COMMAND)] = 1.0 / self.k.pump.lag;
         }
