@@ -683,26 +683,23 @@ def _diff_verdict(s, x, y, what):
     """The verdict on x - y, and whether the draws are enough to give it:
     an end of the interval whose own Monte Carlo error (`lo_range`,
     `hi_range`) reaches across zero could turn it with other draws."""
-    share = f"({x}) exceeds ({y}) in {100 * s['above']:.1f} % of the draws" if "above" in s else ""
+    share = f" (({x}) exceeds ({y}) in {100 * s['above']:.1f} % of the draws)" if "above" in s else ""
     lo_r, hi_r = s.get("lo_range"), s.get("hi_range")
-
-    def narrowly(end, r):
-        return (f", narrowly: with {s['n']} draws the {end} percentile could lie anywhere from {r[0] * KJ:+.1f} to "
-                f"{r[1] * KJ:+.1f} kJ, across zero, so other draws could turn this verdict ({share})")
-
     if s["lo"] > 0:
         v = f"({x}) takes more {what} than ({y}) in at least 95 % of the draws"
-        return v + (narrowly("5th", lo_r) if lo_r and lo_r[0] <= 0 else f" ({share})" if share else "")
-    if s["hi"] < 0:
+        crossing = ("5th", lo_r) if lo_r and lo_r[0] <= 0 else None
+    elif s["hi"] < 0:
         v = f"({x}) takes less {what} than ({y}) in at least 95 % of the draws"
-        return v + (narrowly("95th", hi_r) if hi_r and hi_r[1] >= 0 else f" ({share})" if share else "")
-    v = (f"the 90 % interval contains zero: within the loss coefficients' uncertainty the model cannot tell "
-         f"({x}) from ({y}) on {what}")
-    if lo_r and lo_r[1] > 0:
-        return v + narrowly("5th", lo_r)
-    if hi_r and hi_r[0] < 0:
-        return v + narrowly("95th", hi_r)
-    return v + (f" ({share})" if share else "")
+        crossing = ("95th", hi_r) if hi_r and hi_r[1] >= 0 else None
+    else:
+        v = (f"the 90 % interval contains zero: within the loss coefficients' uncertainty the model cannot tell "
+             f"({x}) from ({y}) on {what}")
+        crossing = (("5th", lo_r) if lo_r and lo_r[1] > 0 else ("95th", hi_r) if hi_r and hi_r[0] < 0 else None)
+    if crossing:
+        end, r = crossing
+        v += (f", narrowly: with {s['n']} draws the {end} percentile could lie anywhere from {r[0] * KJ:+.1f} to "
+              f"{r[1] * KJ:+.1f} kJ, across zero, so other draws could turn this verdict")
+    return v + share
 
 
 def _diff_cells(s):
