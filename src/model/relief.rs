@@ -78,11 +78,33 @@ impl Relief {
 
     /// What the parameters must satisfy together.
     pub fn check(p: &Parameters) -> Result<(), String> {
-        if p.relief_opening_lag && p.relief_pressure <= 0.0 {
-            return Err(
-                "relief_opening_lag needs relief_pressure > 0 (the orifice law is scaled by it)"
-                    .into(),
-            );
+        if !p.relief_opening_lag {
+            return Ok(());
+        }
+        // The orifice law divides by sqrt(p_o): from about 1e-60 Pa the
+        // flow it gives overflows the integrator on the first step. A
+        // relief valve set below 1e-5 bar is no valve at all.
+        if p.relief_pressure < 1.0 {
+            return Err(format!(
+                "relief_opening_lag needs relief_pressure of at least 1 Pa (1e-5 bar; \
+                 the orifice law is scaled by 1/sqrt(p_o)), not {} Pa",
+                p.relief_pressure
+            ));
+        }
+        // At the valve's equilibrium its opening sits where the rate
+        // switches from 1/T_z to 1/T_c: the rate is continuous there but
+        // its slope jumps by T_z / T_c, and an integrator then chatters
+        // between the two. Below about 1e-11 s a 1 ms step took 70 000
+        // internal steps (measured, T_z = 0.2 s); a microsecond is still
+        // a hundred times faster than a real valve's spring reseats it.
+        let lagged = p.relief_inertial && p.relief_time_constant > 0.0;
+        let t_c = p.relief_closing_time_constant;
+        if lagged && t_c > 0.0 && t_c < 1e-6 {
+            return Err(format!(
+                "relief_closing_time_constant must be 0 (the opening time constant) or at least \
+                 1e-6 s with relief_opening_lag, not {t_c} s: a faster reseating makes the \
+                 integrator chatter between the opening and the closing rate"
+            ));
         }
         Ok(())
     }

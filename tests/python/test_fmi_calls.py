@@ -670,3 +670,40 @@ def test_contradicting_loss_shares_are_refused_where_the_model_reads_them(ident,
     f.exitInitializationMode()
     f.doStep(0.0, model.dt)
     on.free()
+
+
+@pytest.mark.parametrize("bad,mended,reason", [
+    # From about 1e-60 Pa the orifice law's 1/sqrt(p_o) overflowed the
+    # first step (fmi2Discard at t = 0).
+    ({"relief_pressure": 1e-100}, {"relief_pressure": 1.0}, "at least 1 Pa"),
+    # A 1 ms step then took 70 000 internal steps; at 1e-12 s it failed.
+    ({"relief_closing_time_constant": 1e-11}, {"relief_closing_time_constant": 1e-6},
+     "at least 1e-6 s"),
+])
+def test_a_relief_opening_lag_it_cannot_integrate_is_refused_with_the_reason(transmission, bad, mended, reason):
+    """With the opening lag on, an opening pressure below 1 Pa and a
+    closing time constant between 0 and a microsecond are refused when
+    initialisation ends (docs/model.md 6.3); with the lag off they are
+    not read and are accepted. Once mended, the valve-shut start-up,
+    all flow over the relief, runs its 1 ms steps in a few internal
+    steps each."""
+    off = harness.Instance(transmission.fmu, name="off")
+    off.fmu.setupExperiment(startTime=0.0)
+    off.fmu.enterInitializationMode()
+    off.set(bad)
+    off.fmu.exitInitializationMode()
+    off.free()
+    on = harness.Instance(transmission.fmu, name="on")
+    f = on.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    on.set({"relief_opening_lag": True, "valve_opening": 0.0, **bad})
+    assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
+    assert reason in on.log.text(), on.log.text()
+    on.set(mended)
+    f.exitInitializationMode()
+    for k in range(300):
+        f.doStep(k * 1e-3, 1e-3)
+    steps = f.getInteger([on.vr("solver_steps")])[0]
+    assert steps < 300 * 20, steps
+    on.free()
