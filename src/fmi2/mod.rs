@@ -42,7 +42,10 @@ pub(crate) type Instance = instance::Instance<Component>;
 /// where reading the freed instance would crash. A freed handle is reused
 /// only after `REUSE_AFTER` later frees, so that the memory stays bounded
 /// and reachable (no leak), and a stale handle is caught for as long as
-/// that; the mark also turns away most pointers that are no handle at all.
+/// that; the mark also turns away most pointers that are no handle at all,
+/// except in fmi2DoStep's fast path, which reads the instance pointer
+/// without it (a freed handle's is NULL; a pointer that is no handle is
+/// the importer's undefined behaviour, and may crash it there).
 #[repr(C)]
 pub(crate) struct Handle {
     /// NULL once freed.
@@ -64,6 +67,27 @@ const REUSE_AFTER: usize = 64;
 fn freed_handles() -> std::sync::MutexGuard<'static, std::collections::VecDeque<usize>> {
     // A panic while it was held cannot leave the queue inconsistent.
     FREED_HANDLES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Run by the loader when the library is unloaded (dlclose) or the
+/// process exits: a Rust static is never dropped, so without it an
+/// importer that loads the library for every run (fmpy's simulate_fmu
+/// does) would lose the queue and its handles at each unload. Only freed
+/// instances' handles are in it, which no legal call uses any more; after
+/// an unload no call could reach them anyway.
+#[cfg(target_os = "linux")]
+#[used]
+#[link_section = ".fini_array"]
+static RELEASE_FREED_HANDLES: extern "C" fn() = release_freed_handles;
+
+#[cfg(target_os = "linux")]
+extern "C" fn release_freed_handles() {
+    let queue = std::mem::take(&mut *freed_handles());
+    for a in queue {
+        // SAFETY: every address in the queue came from Box::into_raw in
+        // new_handle, and taking it out of the queue makes it ours alone.
+        drop(unsafe { Box::from_raw(a as *mut Handle) });
+    }
 }
 
 pub(crate) fn new_handle(inst: Instance) -> fmi2Component {

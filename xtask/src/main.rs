@@ -205,24 +205,39 @@ fn have(program: &str) -> bool {
         .unwrap_or(false)
 }
 
-/// valgrind memcheck over instantiate/step/state/serialize/free cycles.
+/// valgrind memcheck over instantiate/step/state/serialize/free cycles,
+/// and over loading and unloading the shared library.
 fn leak_check() -> Result<(), String> {
     if !have("valgrind") {
         apt_install("valgrind")?;
     }
-    run(cargo().args(["build", "--release", "--quiet", "--example", "cycles"]))?;
-    let exe = target_dir().join("release/examples/cycles");
-    run(Command::new("valgrind")
-        .args([
-            "--quiet",
-            "--leak-check=full",
-            "--show-leak-kinds=definite,indirect",
-            "--errors-for-leak-kinds=definite,indirect",
-            "--error-exitcode=1",
-        ])
-        .arg(exe)
-        .arg("20"))
-    .map_err(|e| format!("{e}\n  (valgrind found leaks or memory errors)"))
+    run(cargo().args([
+        "build",
+        "--release",
+        "--quiet",
+        "--lib",
+        "--example",
+        "cycles",
+        "--example",
+        "reload",
+    ]))?;
+    let release = target_dir().join("release");
+    let memcheck = |exe: &str, args: &[&std::ffi::OsStr]| {
+        run(Command::new("valgrind")
+            .args([
+                "--quiet",
+                "--leak-check=full",
+                "--show-leak-kinds=definite,indirect",
+                "--errors-for-leak-kinds=definite,indirect",
+                "--error-exitcode=1",
+            ])
+            .arg(release.join("examples").join(exe))
+            .args(args))
+        .map_err(|e| format!("{e}\n  (valgrind found leaks or memory errors: {exe})"))
+    };
+    memcheck("cycles", &["20".as_ref()])?;
+    let lib = release.join("libdht.so");
+    memcheck("reload", &[lib.as_os_str(), "4".as_ref()])
 }
 
 const CARGO_FUZZ_VERSION: &str = "0.13.2";
