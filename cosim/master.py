@@ -17,7 +17,12 @@ extrapolation from the FMUs' output derivatives.
 An input gets a derivative only where its FMU declares canInterpolateInputs
 and its source maxOutputDerivativeOrder >= 1; Boolean and Integer values
 are held. The outputs are recorded at every communication point, after its
-inputs are set from the outputs there.
+inputs are set from the outputs there. They are passed in the order of the
+FMUs' declared dependencies (ModelStructure): an output with direct
+feedthrough is read once the inputs it depends on are set, as OMSimulator
+does (fmpy's simulate_ssp passes it as it was before them). Connections in
+which an output depends directly on an input it feeds (an algebraic loop)
+are refused.
 
     from cosim.master import System, simulate
     drive = System({"t": "fmu/DigitalHydrostaticTransmission.fmu", "d": "fmu/Drivetrain.fmu"},
@@ -122,12 +127,61 @@ class _Link:
     # Slope-capable: a Real whose source has output derivatives and whose
     # sink takes input derivatives.
     slope: bool
+    src_name: str
+    dst_name: str
+    # The names of the source FMU's inputs its output depends on directly
+    # (None: all of them).
+    depends_on: object
     src_index: int = 0
+    # The rank in which the exchange passes it: after every link into an
+    # input its output depends on.
+    level: int = 0
+
+
+def _feedthrough(inst, output):
+    """The names of the inputs `output` depends on directly, from the
+    FMU's ModelStructure; None where it does not say (all of them)."""
+    for u in inst.md.outputs:
+        if u.variable.name == output:
+            if u.dependencies is None:
+                return None
+            return {v.name for v in u.dependencies if v.causality == "input"}
+    return None
+
+
+def _levels(links):
+    """Each link's level: 0 for an output that depends on no connected
+    input, else one more than the links into the inputs it depends on. A
+    cycle is an algebraic loop, which this master does not solve."""
+    into = {}
+    for j, ln in enumerate(links):
+        into.setdefault(ln.dst, []).append(j)
+    state = [0] * len(links)  # 0 new, 1 being ranked, 2 ranked
+
+    def rank(j, path):
+        if state[j] == 2:
+            return links[j].level
+        if state[j] == 1:
+            loop = " -> ".join(f"{links[k].src}.{links[k].src_name}" for k in path[path.index(j):])
+            raise MasterError(f"the connections form an algebraic loop ({loop}): "
+                              "an output depends directly on an input it feeds")
+        state[j] = 1
+        ln = links[j]
+        before = [k for k in into.get(ln.src, [])
+                  if ln.depends_on is None or links[k].dst_name in ln.depends_on]
+        ln.level = 1 + max((rank(k, path + [j]) for k in before), default=-1)
+        state[j] = 2
+        return ln.level
+
+    for j in range(len(links)):
+        rank(j, [])
+    return max((ln.level for ln in links), default=0) + 1
 
 
 class _Wiring:
     """The connections grouped for few calls: per source and type, one
-    read of every connected output; per sink and type, one write."""
+    read of every connected output; per sink and type, one write (and per
+    level of the exchange, one write of the links of that level)."""
 
     def __init__(self, clock, insts, connections):
         self.links = []
@@ -145,7 +199,10 @@ class _Wiring:
             slope = (vo.type == "Real" and cs_src is not None and cs_dst is not None
                      and (cs_src.maxOutputDerivativeOrder or 0) >= 1
                      and bool(cs_dst.canInterpolateInputs))
-            self.links.append(_Link(src, dst, vo.type, vo.valueReference, vi.valueReference, slope))
+            self.links.append(_Link(src, dst, vo.type, vo.valueReference, vi.valueReference, slope,
+                                    src_name=o, dst_name=i,
+                                    depends_on=_feedthrough(insts[src], o)))
+        n_levels = _levels(self.links)
         by_src = {}
         for ln in self.links:
             vrs = by_src.setdefault((ln.src, ln.vtype), [])
@@ -156,24 +213,54 @@ class _Wiring:
         # Output derivatives are read only where a link uses them: a
         # source group has them for all its Reals or for none.
         self.slope_sources = {(ln.src, ln.vtype) for ln in self.links if ln.slope}
+        self.sinks = self._sinks(clock, insts, self.links)
+        self.levels = []
+        for level in range(n_levels):
+            lns = [ln for ln in self.links if ln.level == level]
+            self.levels.append((lns, self._sinks(clock, insts, lns)))
+
+    @staticmethod
+    def _sinks(clock, insts, links):
+        """Per sink and type, one write of `links`' inputs, and of their
+        slopes."""
         by_dst = {}
-        for ln in self.links:
+        for ln in links:
             by_dst.setdefault((ln.dst, ln.vtype), []).append(ln)
-        self.sinks = {k: (_Group(clock, insts[k[0]].fmu, k[1], [ln.dst_vr for ln in lns]), lns)
-                      for k, lns in by_dst.items()}
-        self.slope_sinks = {k: _Group(clock, insts[k[0]].fmu, "Real", [ln.dst_vr for ln in lns if ln.slope])
-                            for k, (_, lns) in self.sinks.items() if any(ln.slope for ln in lns)}
+        sinks = {k: (_Group(clock, insts[k[0]].fmu, k[1], [ln.dst_vr for ln in lns]), lns)
+                 for k, lns in by_dst.items()}
+        slopes = {k: _Group(clock, insts[k[0]].fmu, "Real", [ln.dst_vr for ln in lns if ln.slope])
+                  for k, (_, lns) in sinks.items() if any(ln.slope for ln in lns)}
+        return sinks, slopes
 
-    def read(self, fmus=None):
-        return {k: g.get() for k, g in self.sources.items() if fmus is None or k[0] in fmus}
+    def read(self, fmus=None, keys=None):
+        return {k: g.get() for k, g in self.sources.items()
+                if (fmus is None or k[0] in fmus) and (keys is None or k in keys)}
 
-    def write(self, fmus, start, end=None, extrapolate=False, step=1.0):
-        """Set the inputs of `fmus` from the sources' values at the step's
-        start, or at its end where `end` has them; with `extrapolate`,
-        slopes as the module says."""
+    def settle(self, extrapolate=False, step=1.0):
+        """Set every input from its source's output there (and its slope,
+        with `extrapolate`), level by level: an output that depends
+        directly on an input (the drivetrain's damper torque on its
+        motor_speed) is read only once that input is set, so that what it
+        passes on is what it is there. Returns the outputs the inputs were
+        set from."""
+        start = {}
+        for lns, sinks in self.levels:
+            now = self.read(keys={(ln.src, ln.vtype) for ln in lns})
+            for ln in lns:
+                key = (ln.src, ln.vtype)
+                start.setdefault(key, list(now[key]))[ln.src_index] = now[key][ln.src_index]
+            self.write(None, start, extrapolate=extrapolate, step=step, sinks=sinks)
+        return start
+
+    def write(self, fmus, start, end=None, extrapolate=False, step=1.0, sinks=None):
+        """Set the inputs of `fmus` (None: all) from the sources' values at
+        the step's start, or at its end where `end` has them; with
+        `extrapolate`, slopes as the module says. `sinks`: only those
+        (one level's), instead of every input."""
         derivatives = {}
-        for key, (g, lns) in self.sinks.items():
-            if key[0] not in fmus:
+        groups, slope_groups = sinks or self.sinks
+        for key, (g, lns) in groups.items():
+            if fmus is not None and key[0] not in fmus:
                 continue
             values, slopes = [], []
             for ln in lns:
@@ -193,7 +280,7 @@ class _Wiring:
                         slopes.append(derivatives[s][ln.src_index])
             g.set(values)
             if slopes:
-                self.slope_sinks[key].set_derivatives(slopes)
+                slope_groups[key].set_derivatives(slopes)
 
 
 def _recorders(clock, insts, record):
@@ -262,10 +349,8 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
             clock.call(insts[n].set, system.parameters.get(n, {}))
             clock.call(insts[n].set, plan.get(0, {}).get(n, {}))
         # Connected inputs take their sources' initial values before
-        # initialisation ends (twice: a value may pass through one FMU's
-        # direct feedthrough to another's input).
-        for _ in range(2):
-            wiring.write(names, wiring.read())
+        # initialisation ends.
+        wiring.settle()
         for n in names:
             clock.call(insts[n].fmu.exitInitializationMode)
         t = start_time
@@ -273,13 +358,15 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
             for n, values in plan.get(k, {}).items():
                 if k > 0:
                     clock.call(insts[n].set, values)
-            start = wiring.read()
             # Every input from the outputs at t (what is recorded there),
             # with Jacobi's slopes: Gauss-Seidel's first FMU extrapolates
             # from outputs whose derivatives see their own inputs' slopes
             # (a damper's feedthrough), and the FMUs after it replace
-            # theirs with the interpolation to the end of the step.
-            wiring.write(names, start, extrapolate=extrapolate, step=step)
+            # theirs with the interpolation to the end of the step. An
+            # output with direct feedthrough (the drivetrain's damper
+            # torque from motor_speed) is read once the inputs it depends
+            # on are set: read before, it would be a step stale.
+            start = wiring.settle(extrapolate=extrapolate, step=step)
             for g, keys in recorders:
                 for key, x in zip(keys, g.get()):
                     out[key][k] = x

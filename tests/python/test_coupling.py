@@ -15,12 +15,13 @@ from fmpy.ssp.simulation import simulate_ssp
 import harness
 from cosim import drive
 from cosim import me_master as cosim_me
+from cosim.master import System, simulate
 
 SSP = harness.ROOT / "fmu" / "DriveSystem.ssp"
 
 # The error bounds at the recommended 1 ms step (README, "Coupling to a
-# drivetrain"; measured: 4.7e-4 and 1.1e-3, docs/coupling.md).
-BOUND_1MS = {("gauss-seidel", True): 1e-3, ("jacobi", True): 2e-3}
+# drivetrain"; measured: 4.7e-4 and 4.1e-4, docs/coupling.md).
+BOUND_1MS = {("gauss-seidel", True): 1e-3, ("jacobi", True): 1e-3}
 
 
 def test_the_ssp_is_valid_and_connects_what_the_fmus_have():
@@ -118,14 +119,14 @@ def test_the_own_master_matches_the_monolithic_reference_at_1_ms(method, extrapo
 
 # The other coupled scenarios (tests/coupled_scenarios.json), each against
 # its own monolithic reference at 1 ms, with input extrapolation (measured:
-# coupled_loaded_losses 1.0e-3 and 3.7e-3, coupled_traditional 4.2e-4 and
-# 1.3e-3, Gauss-Seidel and Jacobi; docs/coupling.md), and the events each
+# coupled_loaded_losses 1.0e-3 and 7.6e-4, coupled_traditional 4.2e-4 and
+# 3.3e-4, Gauss-Seidel and Jacobi; docs/coupling.md), and the events each
 # was made to cover, taken from the reference's own event list.
 OTHER_SCENARIOS = {
-    "coupled_loaded_losses": ({("gauss-seidel", True): 2e-3, ("jacobi", True): 6e-3},
+    "coupled_loaded_losses": ({("gauss-seidel", True): 2e-3, ("jacobi", True): 2e-3},
                               {"stick", "breakaway", "breakaway_backward", "wheel_reverse_backward",
                                "makeup_s_on", "wheel_stick"}),
-    "coupled_traditional": ({("gauss-seidel", True): 1e-3, ("jacobi", True): 3e-3},
+    "coupled_traditional": ({("gauss-seidel", True): 1e-3, ("jacobi", True): 1e-3},
                             {"makeup_s_on", "wheel_stick", "wheel_breakaway", "stick", "breakaway"}),
 }
 
@@ -184,8 +185,8 @@ def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
     the stable step shrinks faster than sqrt(I). The recommended step,
     min(I / (2c), 0.5 sqrt(I / k)), runs the open-loop drive to its end in
     every master variant at a quarter of the default inertia, where 1 ms
-    does not, and with Gauss-Seidel and extrapolation at the default and at
-    a sixteenth."""
+    does not with extrapolation, and with Gauss-Seidel and extrapolation at
+    the default and at a sixteenth."""
     inertia = drive.default_motor_inertia() * fraction
     h = drive.recommended_step(inertia)
     assert h < 1.5e-3 * math.sqrt(fraction)
@@ -193,7 +194,7 @@ def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
     for method, ex in variants:
         assert drive.runs_to_the_end(h, method, ex, inertia), (fraction, h, method, ex)
     if fraction == 0.25:
-        assert not drive.runs_to_the_end(1e-3, "jacobi", False, inertia)
+        assert not drive.runs_to_the_end(1e-3, "gauss-seidel", True, inertia)
 
 
 # Coupled in Model Exchange (cosim.me_master: both FMUs' states as one ODE,
@@ -248,3 +249,33 @@ def test_model_exchange_coupling_applies_a_scheduled_change_at_a_step_event(monk
     # The pumps started at 0.5 s, the brake released at 1 s: the vehicle moves.
     assert res["t.pump_flow"][600] > 1e-4 and res["d.brake_command"][-1] == 0.0
     assert res["d.vehicle_speed"][-1] > 0.05
+
+
+@pytest.mark.parametrize("method,extrapolate", [("jacobi", False), ("jacobi", True), ("gauss-seidel", False)])
+def test_the_master_passes_the_torque_the_drivetrain_gives_at_the_motor_speed_set_there(method, extrapolate):
+    """The drivetrain's torque_on_motor depends directly on its
+    motor_speed input (the shaft damper): at each communication point the
+    master sets that input first and only then reads the torque it passes
+    to the transmission, in the order of the FMUs' ModelStructure. Read
+    before (as fmpy's simulate_ssp does), the torque passed was a step
+    stale: with Jacobi at 1 ms up to 2.4 N.m off what the drivetrain
+    gives there."""
+    system, sched, t_stop = drive.open_loop()
+    res = simulate(system, 2.0, 1e-3, method=method, extrapolate=extrapolate, order=["t", "d"],
+                   schedule=sched, record={"t": ["external_torque", "motor_speed"],
+                                           "d": ["torque_on_motor", "motor_speed"]})
+    assert res.failed is None, res.failed
+    assert np.array_equal(res["t.external_torque"], res["d.torque_on_motor"])
+    assert np.array_equal(res["t.motor_speed"], res["d.motor_speed"])
+    assert np.max(np.abs(res["d.torque_on_motor"])) > 10.0  # the drive did pull
+
+
+def test_an_algebraic_loop_between_fmus_is_refused_with_the_outputs_named():
+    """Two drivetrains, each one's torque (which depends directly on its
+    motor_speed) feeding the other's motor_speed: no order of the
+    exchange can read either output after its input is set."""
+    loop = System({"a": drive.FMUS / "Drivetrain.fmu", "b": drive.FMUS / "Drivetrain.fmu"},
+                  [("a.torque_on_motor", "b.motor_speed"), ("b.torque_on_motor", "a.motor_speed")])
+    res = simulate(loop, 0.01, 1e-3)
+    assert res.failed is not None and "algebraic loop" in res.failed, res.failed
+    assert "torque_on_motor" in res.failed
