@@ -94,7 +94,7 @@ impl Relief {
         // At the valve's equilibrium its opening sits where the rate
         // switches from 1/T_z to 1/T_c: the rate is continuous there but
         // its slope jumps by T_z / T_c, and an integrator then chatters
-        // between the two. Below about 1e-11 s a 1 ms step took 70 000
+        // between the two. At T_c = 1e-11 s a 1 ms step took 70 000
         // internal steps (measured, T_z = 0.2 s); a microsecond is still
         // a hundred times faster than a real valve's spring reseats it.
         let lagged = p.relief_inertial && p.relief_time_constant > 0.0;
