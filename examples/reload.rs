@@ -1,6 +1,6 @@
 //! Loads the FMU's shared library, makes, steps and frees instances of
-//! every model, unloads it, again and again, as an importer that loads the
-//! library for each run does (fmpy's simulate_fmu). Run under valgrind
+//! every model, unloads it, again and again, as an importer that unloads
+//! the library with its last instance does (fmpy's freeInstance). Run under valgrind
 //! memcheck by `cargo xtask test`: what the library keeps across calls
 //! must go with it when it is unloaded.
 //!

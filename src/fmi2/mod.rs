@@ -71,8 +71,8 @@ fn freed_handles() -> std::sync::MutexGuard<'static, std::collections::VecDeque<
 
 /// Run by the loader when the library is unloaded (dlclose) or the
 /// process exits: a Rust static is never dropped, so without it an
-/// importer that loads the library for every run (fmpy's simulate_fmu
-/// does) would lose the queue and its handles at each unload. Only freed
+/// importer that unloads the library with its last instance (fmpy's
+/// freeInstance does) would lose the queue and its handles each time. Only freed
 /// instances' handles are in it, which no legal call uses any more; after
 /// an unload no call could reach them anyway.
 #[cfg(target_os = "linux")]
