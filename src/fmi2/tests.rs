@@ -141,3 +141,30 @@ fn a_freed_handle_is_refused_while_others_come_and_go() {
     assert!(instance_of(p).is_null());
     assert_eq!(unsafe { fmi2Reset(p) }, fmi2Error);
 }
+
+/// A list is set all or nothing, however long: fmi2SetBoolean converted
+/// its list in pieces of 32 and stored each before checking the next, so a
+/// bad 33rd value reference was refused with the first 32 already set.
+#[test]
+fn a_long_boolean_list_with_a_bad_entry_sets_nothing() {
+    use crate::variables::transmission::vr;
+    for n in [2, 33, 100] {
+        let p = instance();
+        inner(p).mode = Mode::InitializationMode;
+        let mut vrs = vec![vr::PUMP1_ON; n];
+        vrs[n - 1] = 999_999;
+        let off = vec![fmi2False; n];
+        let s = unsafe { values::fmi2SetBoolean(p, vrs.as_ptr(), n, off.as_ptr()) };
+        assert_eq!(s, fmi2Error, "{n} values");
+        let mut on = fmi2False;
+        let s = unsafe { values::fmi2GetBoolean(p, &vr::PUMP1_ON, 1, &mut on) };
+        assert_eq!((s, on), (fmi2OK, fmi2True), "{n} values: pump 1 switched");
+        // And the same list without the bad entry is taken.
+        vrs[n - 1] = vr::PUMP1_ON;
+        let s = unsafe { values::fmi2SetBoolean(p, vrs.as_ptr(), n, off.as_ptr()) };
+        assert_eq!(s, fmi2OK);
+        let s = unsafe { values::fmi2GetBoolean(p, &vr::PUMP1_ON, 1, &mut on) };
+        assert_eq!((s, on), (fmi2OK, fmi2False));
+        unsafe { common::fmi2FreeInstance(p) };
+    }
+}

@@ -179,22 +179,13 @@ pub unsafe extern "C" fn fmi2SetBoolean(
             return null_array(inst, F);
         };
         // Model Exchange: discrete inputs set in continuous-time mode (fmpy
-        // sets every input at every right-hand-side call) are held and take
-        // effect at the next event iteration; in event mode, at once. Converted in chunks on the
-        // stack, so that no call allocates.
-        let mut buf = [false; 32];
-        let mut notes = Vec::new();
-        for (vrs, vals) in vrs.chunks(buf.len()).zip(vals.chunks(buf.len())) {
-            for (b, &x) in buf.iter_mut().zip(vals) {
-                *b = x != fmi2False;
-            }
-            match v::set_booleans(&mut inst.component, vrs, &buf[..vals.len()]) {
-                Ok(n) => notes.extend(n),
-                Err(e) => return inst.fail(Status::Error, &format!("{F}: {e}")),
-            }
+        // sets every input at every root-function call) are held and take
+        // effect at the next event iteration; in event mode, at once.
+        let r = v::set_booleans_as(&mut inst.component, vrs, vals, |x| x != fmi2False);
+        if r.is_ok() {
+            inst.discrete_inputs_set();
         }
-        inst.discrete_inputs_set();
-        noted(inst, F, Ok(notes))
+        noted(inst, F, r)
     })
 }
 

@@ -230,27 +230,30 @@ getter!(get_integers, read_integer, i32, VarType::Integer);
 getter!(get_booleans, read_boolean, bool, VarType::Boolean);
 
 /// Sets a list all or nothing; returns the clamping notes.
-fn set_all<C: Values, T: Copy>(
+fn set_all<C: Values, S: Copy, T: Copy>(
     c: &mut C,
     vrs: &[u32],
-    values: &[T],
+    values: &[S],
     ty: VarType,
+    convert: impl Fn(S) -> T,
     check: impl Fn(&Variable, T, bool) -> Result<(T, Taken), String>,
     write: impl Fn(&mut C, &Variable, T),
 ) -> Result<Vec<String>, String> {
     let (model, initialized) = (c.model_index(), c.initialized());
-    // Two passes over the list, checking everything before storing
-    // anything; no allocation unless a value is clamped (the note).
+    // Two passes over the whole list, checking everything before storing
+    // anything; no allocation unless a value is clamped (the note). The
+    // values are converted as they are read, so that an adapter need not
+    // convert its list piecewise (a piece stored before a later one fails).
     let mut notes = Vec::new();
     for (&vr, &value) in vrs.iter().zip(values) {
         let v = typed(model, vr, ty)?;
-        if let (_, Taken::Clamped(n)) = check(v, value, initialized)? {
+        if let (_, Taken::Clamped(n)) = check(v, convert(value), initialized)? {
             notes.push(n);
         }
     }
     for (&vr, &value) in vrs.iter().zip(values) {
         if let Ok(v) = typed(model, vr, ty) {
-            if let Ok((x, _)) = check(v, value, initialized) {
+            if let Ok((x, _)) = check(v, convert(value), initialized) {
                 write(c, v, x);
             }
         }
@@ -259,7 +262,15 @@ fn set_all<C: Values, T: Copy>(
 }
 
 pub fn set_reals<C: Values>(c: &mut C, vrs: &[u32], values: &[f64]) -> Result<Vec<String>, String> {
-    set_all(c, vrs, values, VarType::Real, check_real, C::write_real)
+    set_all(
+        c,
+        vrs,
+        values,
+        VarType::Real,
+        |x| x,
+        check_real,
+        C::write_real,
+    )
 }
 
 pub fn set_integers<C: Values>(
@@ -272,6 +283,7 @@ pub fn set_integers<C: Values>(
         vrs,
         values,
         VarType::Integer,
+        |x| x,
         check_integer,
         C::write_integer,
     )
@@ -282,11 +294,23 @@ pub fn set_booleans<C: Values>(
     vrs: &[u32],
     values: &[bool],
 ) -> Result<Vec<String>, String> {
+    set_booleans_as(c, vrs, values, |b| b)
+}
+
+/// As [`set_booleans`], from an interface's own representation of a
+/// Boolean (FMI 2.0's is an integer), with `is_true` saying which it is.
+pub fn set_booleans_as<C: Values, S: Copy>(
+    c: &mut C,
+    vrs: &[u32],
+    values: &[S],
+    is_true: impl Fn(S) -> bool,
+) -> Result<Vec<String>, String> {
     set_all(
         c,
         vrs,
         values,
         VarType::Boolean,
+        is_true,
         check_boolean,
         C::write_boolean,
     )
