@@ -3,7 +3,8 @@
 //!
 //!     profile_startup [runs] [read]
 //!
-//! `read` also reads the 17 Real outputs (value references 9 to 25) after
+//! `read` also reads contract version 1's 17 Real outputs (value
+//! references 9 to 25) after
 //! every doStep, as a master recording them would.
 use dht::fmi2::exports::*;
 use dht::fmi2::types::*;

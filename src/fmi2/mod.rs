@@ -120,7 +120,8 @@ pub(crate) fn new_handle(inst: Instance) -> fmi2Component {
 #[inline(always)]
 pub(crate) fn instance_of(c: fmi2Component) -> *mut Instance {
     // SAFETY: a non-NULL c is a handle from new_handle (the importer's
-    // obligation under the standard), and handles are never freed.
+    // obligation under the standard), and handles are freed only when the
+    // library is unloaded, after which no call can reach them.
     match unsafe { (c as *const Handle).as_ref() } {
         Some(h) if h.mark == LIVE => h.instance,
         _ => std::ptr::null_mut(),

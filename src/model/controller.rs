@@ -111,7 +111,7 @@ fn oil_per_metre(p: &Parameters) -> f64 {
     p.motor_displacement * p.gear_ratio / p.wheel_radius
 }
 
-/// One sample at time t with the measured speed v, sample period `period`:
+/// One sample at time t with the measured speed v (every `p.sample_period`):
 /// the outputs, and the memory for the next sample.
 pub fn sample(p: &Parameters, m: &Memory, t: f64, v: f64) -> (Outputs, Memory) {
     let d = demand(p, t);

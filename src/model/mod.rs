@@ -113,8 +113,8 @@ pub trait Physics<const N: usize, const Q: usize, const E: usize>:
     fn describe_mode(mode: &Self::Mode) -> String;
 
     /// Model Exchange: make hidden lags that a continuous input drives into
-    /// states of the importer's. (By default a model has none: the four
-    /// below then do nothing.)
+    /// states of the importer's. (By default a model has none: this and the
+    /// three below then do nothing.)
     fn for_model_exchange(&mut self) {}
     /// The importer's states beyond x and the energies.
     fn extra_states(&self) -> &[f64] {

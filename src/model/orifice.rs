@@ -60,8 +60,9 @@ impl Valve {
         u.clamp(0.0, 1.0) * self.conductance
     }
 
-    /// d(u G_r)/du: G_r inside [0, 1]; at and beyond the bounds the
-    /// derivative from inside the range.
+    /// d(u G_r)/du: G_r inside [0, 1] and at its bounds (the derivative
+    /// from inside the range); 0 beyond them (an opening ramped past a
+    /// bound), where the clamp holds u G_r still.
     pub fn by_opening(&self, u: f64) -> f64 {
         if (0.0..=1.0).contains(&u) {
             self.conductance

@@ -15,7 +15,7 @@ pub enum Variant {
     Direct,
     /// Eq. 5: T_z dQ_z/dt = K_z max(p_p - p_o, 0) - Q_z, Q_z the state.
     Lagged,
-    /// §6.3, non-inertial: z = K_z max(p_p - p_o, 0), Q_z = z f(p_p)/sqrt(p_o).
+    /// §6.3, non-inertial: z = K_z max(p_p - p_o, 0), Q_z = z f(max(p_p, 0))/sqrt(p_o).
     DirectOpening,
     /// §6.3, inertial: T dz/dt = K_z max(p_p - p_o, 0) - z, z the state,
     /// T = T_z opening and T_c closing.

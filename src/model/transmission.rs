@@ -59,7 +59,7 @@ pub const EVENT_NAMES: [&str; NE] = [
 ];
 
 /// Nominal magnitudes of the states, the table's (100 bar, about 1000 rpm,
-/// 60 l/min: the pumps' full flow is 43 l/min). The integrator's absolute
+/// 60 l/min: the pumps' full flow is 44 l/min at the default 1475 rpm). The integrator's absolute
 /// tolerances are the relative one times these, as the reference's are,
 /// and Model Exchange importers scale theirs by the same nominals.
 pub const STATE_SCALE: [f64; NX] = [
@@ -945,8 +945,11 @@ impl Transmission {
     }
 
     /// Partial derivatives of the state derivatives by the Real inputs
-    /// (REAL_INPUTS' order). A bounded input at or beyond its bound has the
-    /// derivative from inside the range.
+    /// (REAL_INPUTS' order). A bounded input at its bound has the
+    /// derivative from inside the range. Beyond it (an input ramped past
+    /// its bound) the clamped `valve_opening` and `displacement_command`
+    /// have 0, where the clamp holds them; `pump_speed` and `load_torque`
+    /// keep the derivative from inside.
     pub fn input_jacobian(&self, t: f64, x: &Vector<NX>) -> SMatrix<f64, NS, NU> {
         let f = self.flows(t, x);
         let bx = self.input_partials(&f, x);

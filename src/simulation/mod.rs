@@ -527,7 +527,8 @@ where
     /// The common case of `do_step`, and nothing else: a valid step while
     /// nothing was set since the last one and the integrator's last step
     /// already covers the new point. Returns the time reached, if it
-    /// applied. It cannot panic (comparisons and stores only), so the FMI
+    /// applied. It cannot panic (comparisons, stores and, with ramped inputs,
+    /// clamps to the table's bounds, which are ordered), so the FMI
     /// layer may try it before setting up its panic barrier.
     #[inline(always)]
     pub fn step_within(&mut self, t: f64, h: f64) -> Option<f64> {

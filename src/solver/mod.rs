@@ -86,8 +86,8 @@ pub trait HybridSystem<const N: usize, const Q: usize, const M: usize> {
     fn switch(&mut self, k: usize, t: f64, x: &mut Vector<N>);
 }
 
-/// The most a deserialized counter may hold (a run of a billion steps a
-/// second for a century counts far less).
+/// The most a deserialized counter may hold (about 4.6e18: a billion
+/// right-hand sides a second would take over a century to reach it).
 pub const COUNTER_LIMIT: u64 = 1 << 62;
 
 /// Work counters, cumulative over the integrator's life.
@@ -488,7 +488,9 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     /// Step until the integrator has reached `t_end` (it may pass it),
     /// switching modes at located events; `on_event(k, t)` is told of each
     /// switching (`k == usize::MAX` for a re-check that switched). On error
-    /// the integrator holds the last consistent point it reached.
+    /// the integrator may hold a step it cannot use (`keep_step` keeps a
+    /// step whose quadrature overflowed before it fails), so the caller
+    /// starts again from a point of its own.
     ///
     /// Each step: its start (`step_start`), error-controlled attempts until
     /// one is accepted (`controlled_step`), then either the earliest event
@@ -998,11 +1000,13 @@ impl<const N: usize, const Q: usize> Default for Trial<N, Q> {
 /// rejected like a non-finite one.
 const BLOW_UP: f64 = 1e9;
 
-/// The step size controller's safety factor: the next step is sized for
-/// this fraction of the tolerance.
+/// The step size controller's safety factor: the next step is this
+/// fraction of the size predicted to just meet the tolerance (an error of
+/// about 0.9^5, 0.6 of it, under the step's h^5 error law).
 const SAFETY: f64 = 0.9;
 /// The bounds of the factor a step is divided by: it grows at most
-/// sixfold and shrinks at most fivefold from one step to the next.
+/// sixfold from one step to the next, and an attempt rejected for its
+/// error shrinks at most fivefold (a non-finite one by `CUT_NOT_FINITE`).
 const FAC_MIN: f64 = 1.0 / 6.0;
 const FAC_MAX: f64 = 5.0;
 /// The cut of a step whose result was not finite.
@@ -1095,10 +1099,12 @@ fn quad_integral<const Q: usize>(g: &[Vector<Q>; 5], s: f64) -> Vector<Q> {
     g[0] * w(0) + g[1] * w(1) + g[2] * w(2) + g[3] * w(3) + g[4] * w(4)
 }
 
-/// The first root of `g` on (0, 1], where g(0) <= 0 < g(1) (g(0) may sit a
+/// A root of `g` on (0, 1], where g(0) <= 0 < g(1) (g(0) may sit a
 /// deadband above 0, on a boundary a switching just set), to within 1e-13
-/// of the step; returns the right end of the final bracket, so the located
-/// point is already past the switching.
+/// of the step: the crossing when g crosses once in the step, any one of
+/// them when it crosses an odd number of times (regula falsi keeps a
+/// bracket, not the first root). Returns the right end of the final
+/// bracket, so the located point is already past the switching.
 fn locate(g: impl Fn(f64) -> f64) -> f64 {
     let (mut a, mut b) = (0.0f64, 1.0f64);
     let (mut ga, mut gb) = (g(a), g(b));

@@ -303,8 +303,8 @@ fn the_monomial_form_is_the_continuous_output() {
 #[test]
 fn the_maximum_of_a_quartic_is_found_inside_its_bracket() {
     use super::rodas5p::{maximum_of, slope_of, value_of};
-    // -(s - 0.3)^2 (s + 1)(s - 4) ... a quartic with an interior maximum:
-    // p(s) = 1 + 2 s - 5 s^2 + s^3 + 0.5 s^4.
+    // p(s) = 1 + 2 s - 5 s^2 + s^3 + 0.5 s^4, rising at 0 and falling at 1:
+    // a quartic with an interior maximum.
     let p = [1.0, 2.0, -5.0, 1.0, 0.5];
     assert!(slope_of(&p, 0.0) > 0.0 && slope_of(&p, 1.0) <= 0.0);
     let (s, v) = maximum_of(&p, 0.0, 1.0);

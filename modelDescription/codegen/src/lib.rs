@@ -53,8 +53,9 @@ pub struct Variable {
 }
 
 impl Variable {
-    /// The Rust field name: the variable name with anything that is not
-    /// an identifier character dropped ("der(p)" becomes "der_p").
+    /// The Rust field name: the variable name with `(` turned into `_` and
+    /// anything else that is not an identifier character dropped ("der(p)"
+    /// becomes "der_p").
     pub fn field(&self) -> String {
         let mut f = String::new();
         for c in self.name.chars() {

@@ -228,7 +228,7 @@ fn variable(
         .ok_or(format!("{ctx}: needs an explicit `vr` (a value reference)"))? as u32;
     // (The generated lookup is a table indexed by value reference.)
     if vr > 60_000 {
-        return Err(format!("{ctx}: value references stay below 60000"));
+        return Err(format!("{ctx}: value references are at most 60000"));
     }
     if let Some(o) = seen.iter().find(|o| o.vr == vr) {
         return Err(format!(

@@ -309,7 +309,7 @@ pub fn model_description(t: &VariableTable) -> md::Fmi2ModelDescription {
 
 /// The text of modelDescription.xml.
 ///
-/// Two things fmi-schema 0.8 writes otherwise than FMI 2.0 wants are set
+/// Three things fmi-schema 0.8 writes otherwise than FMI 2.0 wants are set
 /// right here:
 /// - it writes `LogCategories` and `DefaultExperiment` before
 ///   `UnitDefinitions` and `TypeDefinitions`, which the schema
