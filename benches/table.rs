@@ -62,7 +62,7 @@ fn main() {
         .unwrap_or_else(|| "unknown CPU".into());
     let _ = writeln!(
         md,
-        "Machine: {cpu}, {} cores; one thread; wall time of the best of repeated runs.\n",
+        "Machine: {cpu}, {} cores; one thread; wall time of the best of repeated runs (on one thread, its CPU time; \"CPU\" below means it).\n",
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
@@ -180,7 +180,7 @@ fn main() {
         // Like against like: the two integrators alone; then both producing
         // all outputs at every 1 ms point, scipy from its dense output or
         // stopping there (as the reference makes its traces).
-        let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, CPU time in ms:\n");
+        let _ = writeln!(md, "\nAgainst the scipy reference (Radau, analytic Jacobian, events by restart), start-up 2 s, in ms (the FMU's best wall time on one thread, scipy's best process time):\n");
         let _ = writeln!(md, "| tolerance | FMU, doSteps only | scipy, integrating only | ratio | FMU, reading all outputs every 1 ms | scipy, all outputs from dense output | ratio | scipy, stopping every 1 ms | ratio |");
         let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
         for (tol, t, t_read) in startup_1ms {

@@ -1,9 +1,9 @@
-"""The four supply-and-control strategies the paper compares, as sampled
-controllers outside the FMU.
+"""The supply-and-control strategies, the paper's four and (e), a fair
+fixed-pump baseline, as sampled controllers outside the FMU.
 
 Each controller maps (t, motor-speed demand, measured outputs) to the FMU's
 actuator inputs at a fixed period; the load torque is the duty cycle's
-disturbance and no controller sees it.  All four share one speed loop
+disturbance and no controller sees it.  All five share one speed loop
 (`FlowDemand`): feedforward of the flow the motor swallows at the demanded
 speed, plus an estimate of the leakage from the measured line pressures, plus
 a PI on the speed error.  They differ only in how that flow demand is
@@ -29,7 +29,7 @@ inertia and relief valve (about 20 Hz, a 49 ms period, in the paper's start-up) 
 20 ms lag; the speed loops below cross over near 0.6 Hz, some 150 samples
 per crossover period, so the sampling adds about a degree of phase there,
 and switching a valve faster than its own 20 ms lag buys nothing.  10 ms is also a
-common PLC cycle for a drive like this, and it keeps a 60 s cycle at 6000
+common PLC cycle for a drive like this, and it keeps the 84 s cycle at 8400
 communication steps.  The controllers have no computation delay: the command
 computed from the sample at t is in force from t.
 
@@ -111,7 +111,7 @@ class FlowDemand:
     deliver, `DigitalPump`); without it the integrator alone would have to find the 10..30 %
     of the flow that leakage takes at high load, which is slow.
 
-    Gains (kp = 0.05, ki = 4 /s, the same for all four strategies): the
+    Gains (kp = 0.05, ki = 4 /s, the same for all five strategies): the
     feedforward and the leakage estimate do nearly all the work and the PI
     only trims, so the loop crosses over near ki/(2 pi) = 0.6 Hz.  kp must
     stay small because the flow-to-speed path has the lightly damped 20 Hz
@@ -119,9 +119,11 @@ class FlowDemand:
     sustained a 20 Hz limit cycle of +-4 rad/s (b, c); from 0.05 down, the
     hold error no longer improves (tried over kp 0..0.2, ki 2..15 on the full
     cycle).
-    `step(t, w_demand, meas, q_min, q_max)` returns the flow demand clamped
-    to what the actuator can give and whether it is at a limit; the caller
-    passes the actuator's range, which is what the anti-windup needs.
+    `step(w_demand, meas, q_min, q_max, leakage=None)` returns the flow
+    demand clamped to what the actuator can give and whether it is at a
+    limit; the caller passes the actuator's range, which is what the
+    anti-windup needs, and may pass its own leakage estimate instead of
+    `leakage(meas)` (the digital pump's, of the pumps that deliver).
     Below `w_stop` the demand is a stop: zero flow and a reset integrator, so
     a standing machine neither creeps on a stale integral nor wastes flow
     holding a pressure it does not need.

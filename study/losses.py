@@ -7,7 +7,10 @@ hydraulic motor's and the electric drive's losses on (`pump_losses`,
 `motor_losses`, `drive_losses`), and the relief valve's opening lag
 (`relief_opening_lag`, §6.3), so that a relief valve below its opening
 pressure closes instead of discharging (the artefact of eq. 5 the issue
-names).  Strategy (b) adds `inverter`.  `losses=False` in a `runner.Case`
+names).  Strategy (b) and the paper's open-loop run ("p") add `inverter`;
+for (e) the runner computes the pumps' friction, the bypass and the electric
+motor itself (`runner.open_centre`), so the FMU has `pump_losses` and
+`drive_losses` off there.  `losses=False` in a `runner.Case`
 gives the paper's model instead (used for the paper's 20 dm3/min case
 without losses and to check the runner against the reference traces).
 

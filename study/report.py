@@ -34,8 +34,6 @@ VALVE_LIFE = 1e7
 # Assumed for the estimates of what the model leaves out (stated in the report):
 # the rotor of an 11 kW 4-pole motor and the four gear pumps on its shaft, kg.m2
 SHAFT_INERTIA = 0.06
-# HP 46 (VG 46, viscosity index about 100) 10 K warmer than the paper's 40 °C:
-# about 30 mm2/s, i.e. 0.026 Pa.s at 870 kg/m3
 
 # Energy terms, for the stacked plot and the tables: (key, label)
 HYDRAULIC_LOSSES = (("E_relief", "relief valve"), ("E_valve", "distribution valve"), ("E_leakage", "leakage"),
@@ -870,8 +868,9 @@ def paper_section(paper, mc):
 
 
 def _relief_below_opening(s, p_o=190e5):
-    """Share of the relief valve's energy that flows in steps that begin and
-    end with p_p below the opening pressure (the samples' trapezoid)."""
+    """Share of the relief valve's energy gained in steps whose peak p_p (the
+    FMU's peak output, the continuous solution's maximum over the step)
+    stays below the opening pressure."""
     e = np.diff(s["E_relief"])
     below = (s["pump_pressure_peak"][1:] < p_o)
     tot = float(np.sum(e))

@@ -227,7 +227,8 @@ def _transmission(ident, startup, change, undo, clamps, bad, me_inputs, me_overr
             states=_TRANSMISSION_STATES,
             start_inputs={"pump_speed": startup["inputs"]["pump_speed"]},
             # A state in the middle of the start-up transient, away from
-            # switchings (the energies beyond the first eleven at 1 J).
+            # switchings (the states beyond the first eleven at 1: energies in J, the
+            # swash plate's position).
             time=0.02,
             x0=[2.1e7, 2.05e7, 80.0, 5e-5, 300.0, 100.0, 10.0, 20.0, 40.0, 5.0, 0.0],
             x_rest=1.0,

@@ -408,14 +408,11 @@ def test_anti_windup_holds_the_integral_at_the_limits():
 
 def test_the_speed_integral_is_reset_while_the_brake_holds_the_vehicle():
     p = params()
-    c = Controller(start=6.0)  # cruising, the vehicle lagging: the integral grows
-    c.set(0.8)
-    for _ in range(100):
-        c.step(T)
-    c.free()
-    # Stopped at rest in the hold phase, then restarted: right after the
-    # release delay, with the vehicle at rest, the flow demand is that of an
-    # integral that starts from 0 at the restart's first sample.
+    # From 30 s the stop's ramp still demands speed with the vehicle at
+    # rest, so the integral grows until the hold; then restarted: right
+    # after the release delay, with the vehicle still at rest, the flow
+    # demand is that of an integral that starts from 0 at the restart's
+    # first sample.
     c = Controller(start=30.0)
     c.set(0.0)
     for _ in range(599):
@@ -624,7 +621,8 @@ def test_the_phases_must_begin_in_order():
 def test_a_speed_ramp_must_end_before_the_next_phase(kw):
     """The drive-off's ramp (1 s + 3 s) before the climb (8 s), the stop's
     (28 s + 3 s) before the restart (36 s): cut short, the demand would jump
-    (from 0.8 m/s to 0 at the restart, the brake on at 1 m/s)."""
+    (at t_climb = 3.5 s from 1.0 to 1.2 m/s, at t_restart = 30.5 s from
+    0.2 m/s to 0)."""
     from test_fmi_calls import status_of
     from fmpy.fmi2 import fmi2Error
     inst = harness.Instance(MODEL.fmu, name="ramps")

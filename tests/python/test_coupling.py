@@ -185,7 +185,7 @@ def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
     the stable step shrinks faster than sqrt(I). The recommended step,
     min(I / (2c), 0.5 sqrt(I / k)), runs the open-loop drive to its end in
     every master variant at a quarter of the default inertia, where 1 ms
-    does not with extrapolation, and with Gauss-Seidel and extrapolation at
+    does not with Gauss-Seidel and extrapolation, and with Gauss-Seidel and extrapolation at
     the default and at a sixteenth."""
     inertia = drive.default_motor_inertia() * fraction
     h = drive.recommended_step(inertia)

@@ -474,7 +474,8 @@ def test_model_structure(model):
     initial = {u.variable.name for u in MD.initialUnknowns}
     assert set(outs) <= initial and {d.variable.name for d in MD.derivatives} <= initial
     # w_s(0) = 0 whatever is set, and declared so (no initialisation loop
-    # through a coupled drivetrain's torque); the others depend on everything.
+    # through a coupled drivetrain's torque), as are p_s(0) and the energies;
+    # p_p(0) and what is computed from it depend on everything.
     deps = {u.variable.name: u.dependencies for u in MD.initialUnknowns}
     assert deps["motor_speed"] == [] and deps["pump_pressure"] is None
     assert MD.numberOfEventIndicators == 4

@@ -37,8 +37,9 @@ def _arr(values=None, n=NS):
 
 
 def _ns(f):
-    """How many states this instance has (the traditional FMU's swash
-    plate adds one to the digital FMU's STATES)."""
+    """How many states this instance has (17 for the digital FMU, whose
+    first eleven are STATES; the traditional one adds the swash plate's
+    `displacement`)."""
     return getattr(f, "ns", NS)
 
 

@@ -357,6 +357,8 @@ def test_integer_parameter_checks(model):
         assert status_of(lambda: inst.fmu.setInteger([inst.vr("pump_speed")], [5])) == fmi2Error
     out = next(v for v in inst.md.modelVariables if v.causality == "output" and v.type == "Integer")
     assert status_of(lambda: inst.fmu.setInteger([out.valueReference], [1])) == fmi2Error
+    real_out = next(v for v in inst.md.modelVariables if v.causality == "output" and v.type == "Real")
+    assert status_of(lambda: inst.fmu.setReal([real_out.valueReference], [1.0])) == fmi2Error
     inst.free()
 
 
@@ -387,7 +389,9 @@ def test_calls_on_a_freed_instance_are_refused(model):
     inst.free()
 
 
-def test_every_call_in_a_wrong_state_is_refused(model):
+def test_calls_before_initialisation_are_refused(model):
+    """Stepping, leaving or ending initialisation, and reading, all before
+    fmi2EnterInitializationMode: each refused with its reason."""
     inst = harness.Instance(model.fmu)
     f = inst.fmu
     for call in (lambda: f.doStep(0.0, 1e-3), lambda: f.exitInitializationMode(), lambda: f.terminate(),

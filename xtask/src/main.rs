@@ -318,8 +318,9 @@ fn target_dir() -> PathBuf {
         .unwrap_or_else(|| root().join("target"))
 }
 
-/// Builds both FMUs and returns the digital one's path (the product's main
-/// FMU, which the tests take from DHT_FMU; the other is beside it).
+/// Builds the library, packages the four FMUs and the SSP, and returns the
+/// digital FMU's path (the product's main FMU, which the tests take from
+/// DHT_FMU; the others are beside it).
 fn task_fmu() -> Result<PathBuf, String> {
     run(cargo().args([
         "build",
@@ -346,7 +347,7 @@ fn task_demo(extra: &[String]) -> Result<(), String> {
     run(&mut c)
 }
 
-/// The efficiency study: both FMUs, then `python -m study` in the venv,
+/// The efficiency study: the FMUs, then `python -m study` in the venv,
 /// which runs its sweep on Dask (a local cluster unless --scheduler).
 fn task_study(extra: &[String]) -> Result<(), String> {
     task_fmu()?;
