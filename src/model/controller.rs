@@ -71,9 +71,11 @@ pub fn demand(p: &Parameters, t: f64) -> Demand {
 }
 
 /// What the parameters must satisfy together: the phases in their order,
-/// and each speed ramp ended before the next phase's demand takes over
+/// and each speed ramp ended by the time the next phase's demand takes over
 /// (else the demand would jump: to cruise at the climb, to 0 at the
-/// restart).
+/// restart). A ramp that ends there to rounding is taken: 0.6 s + 1.1 s
+/// is 1.7000000000000002 s, and its jump at 1.7 s would be 1e-16 of the
+/// cruise speed.
 pub fn check(p: &Parameters) -> Result<(), String> {
     let times = [
         ("t_drive_off", p.t_drive_off),
@@ -94,12 +96,13 @@ pub fn check(p: &Parameters) -> Result<(), String> {
         ("t_drive_off", p.t_drive_off, "t_climb", p.t_climb),
         ("t_stop", p.t_stop, "t_restart", p.t_restart),
     ] {
-        if t0 + p.ramp_time > t1 {
+        let end = t0 + p.ramp_time;
+        if end - t1 > 1e-12 * p.ramp_time.max(t1.abs()) {
             return Err(format!(
-                "the speed ramp from {from} = {t0:?} s must end before {next} = {t1:?} s, \
-                 else the demand would jump there: ramp_time = {:?} s is longer than {:?} s",
-                p.ramp_time,
-                t1 - t0
+                "the speed ramp must end by {next} = {t1:?} s, else the demand would jump \
+                 there: from {from} = {t0:?} s, ramp_time = {:?} s ends at {end:?} s; \
+                 shorten ramp_time or move {next}",
+                p.ramp_time
             ));
         }
     }
@@ -194,6 +197,28 @@ mod tests {
         assert_eq!(at(29.5).phase, 4);
         assert_eq!((at(32.0).phase, at(32.0).speed), (5, 0.0));
         assert!(at(36.1).releasing && at(36.1).phase == 6);
+    }
+
+    #[test]
+    fn a_speed_ramp_that_ends_at_the_next_phase_to_rounding_is_taken() {
+        // 0.6 + 1.1 = 1.7000000000000002: refused before, with "ramp_time
+        // = 1.1 s is longer than 1.1 s".
+        let p = Parameters {
+            t_drive_off: 0.6,
+            ramp_time: 1.1,
+            t_climb: 1.7,
+            ..Parameters::default()
+        };
+        assert_eq!(check(&p), Ok(()));
+        let late = Parameters {
+            t_climb: 1.69,
+            ..p.clone()
+        };
+        let e = check(&late).unwrap_err();
+        assert!(
+            e.contains("must end by t_climb = 1.69 s") && e.contains("ends at 1.7"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -631,7 +631,7 @@ def test_a_speed_ramp_must_end_before_the_next_phase(kw):
     f.enterInitializationMode()
     inst.set(kw)
     assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
-    assert "must end before" in inst.log.text()
+    assert "must end by" in inst.log.text()
     inst.free()
     # At the limit, accepted.
     c = Controller(ramp_time=4.0, t_restart=32.0)
