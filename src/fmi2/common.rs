@@ -48,7 +48,7 @@ pub unsafe extern "C" fn fmi2Instantiate(
             std::ptr::null_mut()
         };
         if name.is_empty() {
-            return refuse("the instance name must not be empty");
+            return refuse("the instance name must not be NULL or empty");
         }
         let interface = match fmuType {
             fmi2ModelExchange => Interface::ModelExchange,

@@ -2,7 +2,7 @@
 //! derivatives of masters that extrapolate.
 
 use super::types::*;
-use super::{call, null_array, slice, slice_mut, Instance};
+use super::{call, null_array, null_pointer, slice, slice_mut, Instance};
 use crate::instance::{Component as _, FailureKind, Op, Status, StepFailure};
 
 #[no_mangle]
@@ -55,12 +55,12 @@ fn step_failed(inst: &mut Instance, f: StepFailure, t: f64, h: f64) -> Status {
         inst.fail(
             Status::Discard,
             &format!(
-                "fmi2DoStep from t = {t:?} by {h:?}: {} (the integrator reached t = {:?}); the state is kept at t = {:?}. \
-                 With inputs coupled to another FMU's outputs, a smaller communication step may keep the coupling \
-                 stable (README, \"Coupling to a drivetrain\")",
+                "fmi2DoStep from t = {t:?} by {h:?}: {} (the integrator reached t = {:?}); the state is kept at t = {:?} \
+                 and the instance is in stepFailed: restore a saved state with fmi2SetFMUstate, or fmi2Reset. {}",
                 f.reason,
                 f.time_reached,
-                inst.component.time()
+                inst.component.time(),
+                f.advice
             ),
         )
     } else {
@@ -89,7 +89,7 @@ unsafe fn status_of<T>(
 ) -> fmi2Status {
     call(c, function, Op::GetStatus, |inst| {
         if value.is_null() {
-            return null_array(inst, function);
+            return null_pointer(inst, function, "value");
         }
         if answer(inst, kind, &mut *value) {
             Status::Ok

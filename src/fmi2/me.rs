@@ -2,7 +2,7 @@
 //! event iteration.
 
 use super::types::*;
-use super::{call, done, null_array, slice, slice_mut, Instance};
+use super::{call, done, null_array, null_pointer, slice, slice_mut, Instance};
 use crate::instance::{Component as _, Op, Status};
 
 #[no_mangle]
@@ -90,7 +90,7 @@ pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
     const F: &str = "fmi2CompletedIntegratorStep";
     call(c, F, Op::CompletedIntegratorStep, |inst| {
         if enterEventMode.is_null() || terminateSimulation.is_null() {
-            return null_array(inst, F);
+            return null_pointer(inst, F, "enterEventMode or terminateSimulation");
         }
         inst.last_successful_time = inst.component.time();
         *enterEventMode = boolean(inst.component.event_pending());

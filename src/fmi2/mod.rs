@@ -219,6 +219,14 @@ pub(crate) fn null_array(inst: &Instance, function: &str) -> Status {
     )
 }
 
+/// A call whose pointer for its one answer is NULL, named by argument.
+pub(crate) fn null_pointer(inst: &Instance, function: &str, argument: &str) -> Status {
+    inst.fail(
+        Status::Error,
+        &format!("{function}: {argument} is NULL; nothing done"),
+    )
+}
+
 /// A list set or checked: OK, a warning for each clamped value, or the
 /// error.
 pub(crate) fn noted(inst: &Instance, function: &str, r: Result<Vec<String>, String>) -> Status {

@@ -1,7 +1,7 @@
 //! The FMU state: get, set, free, and the serialized form.
 
 use super::types::*;
-use super::{call, null_array, slice, slice_mut};
+use super::{call, null_array, null_pointer, slice, slice_mut};
 use crate::instance::snapshot;
 use crate::instance::values::Values as _;
 use crate::instance::{Component as _, Op, Snapshot, Status};
@@ -82,7 +82,7 @@ pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
     const F: &str = "fmi2SerializedFMUstateSize";
     call(c, F, Op::Any, |inst| {
         if size.is_null() {
-            return null_array(inst, F);
+            return null_pointer(inst, F, "size");
         }
         match serialized(inst, s, F) {
             Ok(bytes) => {

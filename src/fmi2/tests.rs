@@ -168,3 +168,29 @@ fn a_long_boolean_list_with_a_bad_entry_sets_nothing() {
         unsafe { common::fmi2FreeInstance(p) };
     }
 }
+
+/// A call of the other interface is refused as such, whatever the mode:
+/// fmi2DoStep on a Model Exchange instance in event mode said "not allowed
+/// in state EventMode", as if another state would allow it.
+#[test]
+fn a_call_of_the_other_interface_is_refused_for_its_interface_not_its_state() {
+    use std::sync::{Arc, Mutex};
+    let said = Arc::new(Mutex::new(String::new()));
+    let sink = said.clone();
+    let log = Log::new(
+        Some(Box::new(move |_, _, m: &str| {
+            *sink.lock().unwrap() = m.to_owned()
+        })),
+        true,
+    );
+    let me = new_handle(Instance::new(0, Interface::ModelExchange, log));
+    inner(me).mode = Mode::EventMode;
+    let s = call(me, "fmi2DoStep", Op::DoStep, |_| Status::Ok);
+    assert_eq!(s, fmi2Error);
+    let m = said.lock().unwrap().clone();
+    assert!(
+        m.contains("fmi2DoStep is for CoSimulation instances"),
+        "{m}"
+    );
+    unsafe { common::fmi2FreeInstance(me) };
+}

@@ -229,12 +229,29 @@ pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
         ) else {
             return null_array(inst, F);
         };
-        if seed.iter().any(|s| !s.is_finite()) {
-            return inst.fail(Status::Error, &format!("{F}: a seed is not finite"));
+        let name = |r: u32| crate::variables::variable(r).map_or("?", |v| v.name);
+        if let Some(i) = seed.iter().position(|s| !s.is_finite()) {
+            return inst.fail(
+                Status::Error,
+                &format!(
+                    "{F}: the seed of {} is {:?}, not finite",
+                    name(k[i]),
+                    seed[i]
+                ),
+            );
         }
         match inst.component.directional_derivative(u, k, seed, out) {
-            Ok(()) if out.iter().all(|v| v.is_finite()) => Status::Ok,
-            Ok(()) => inst.fail(Status::Error, &format!("{F}: a derivative is not finite")),
+            Ok(()) => match out.iter().position(|v| !v.is_finite()) {
+                None => Status::Ok,
+                Some(i) => inst.fail(
+                    Status::Error,
+                    &format!(
+                        "{F}: the derivative of {} is {:?}, not finite",
+                        name(u[i]),
+                        out[i]
+                    ),
+                ),
+            },
             r => done(inst, F, r),
         }
     })

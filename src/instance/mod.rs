@@ -168,6 +168,8 @@ pub struct StepFailure {
     pub kind: FailureKind,
     pub reason: String,
     pub time_reached: f64,
+    /// What the importer could do about it ("" when the reason says).
+    pub advice: &'static str,
 }
 
 /// What fmi2NewDiscreteStates reports.
@@ -258,7 +260,10 @@ pub fn check_experiment(
         return Err(format!("start time {start:?} is not finite"));
     }
     if let Some(stop) = stop {
-        if stop.is_nan() || stop < start {
+        if stop.is_nan() {
+            return Err("stop time NaN is not a number".into());
+        }
+        if stop < start {
             return Err(format!("stop time {stop:?} is before start time {start:?}"));
         }
     }
@@ -464,12 +469,8 @@ pub fn guarded<C: Component>(
         // SAFETY: ptr came from the adapter's instantiate and has not been
         // freed (the importer's obligation under the standard).
         let inst = unsafe { &mut *ptr };
-        if inst.mode as u32 & op.allowed() == 0 {
-            return inst.fail(
-                Status::Error,
-                &format!("{function} is not allowed in state {:?}", inst.mode),
-            );
-        }
+        // The interface first: a call no state of this instance allows is
+        // not one "in the wrong state".
         if let Some(only) = op.only_for() {
             let own = inst.component.interface();
             if own != only {
@@ -478,6 +479,12 @@ pub fn guarded<C: Component>(
                     &format!("{function} is for {only:?} instances; this one is {own:?}"),
                 );
             }
+        }
+        if inst.mode as u32 & op.allowed() == 0 {
+            return inst.fail(
+                Status::Error,
+                &format!("{function} is not allowed in state {:?}", inst.mode),
+            );
         }
         f(inst)
     }));

@@ -92,13 +92,15 @@ impl Drive {
             + p.emotor_friction_share;
         if shares > 1.0 {
             return Err(format!(
-                "the electric motor's loss shares (stator and rotor copper, iron, friction) add up to {shares}, more than 1"
+                "the electric motor's loss shares (emotor_stator_copper_share + emotor_rotor_copper_share \
+                 + emotor_iron_share + emotor_friction_share) add up to {shares:?}, more than 1"
             ));
         }
         let inv = p.inverter_fixed_loss_share + p.inverter_linear_loss_share;
         if p.inverter && inv > 1.0 {
             return Err(format!(
-                "the inverter's fixed and linear loss shares add up to {inv}, more than 1"
+                "the inverter's loss shares (inverter_fixed_loss_share + inverter_linear_loss_share) \
+                 add up to {inv:?}, more than 1"
             ));
         }
         Ok(())

@@ -87,7 +87,7 @@ impl Relief {
         if p.relief_pressure < 1.0 {
             return Err(format!(
                 "relief_opening_lag needs relief_pressure of at least 1 Pa (1e-5 bar; \
-                 the orifice law is scaled by 1/sqrt(p_o)), not {} Pa",
+                 the orifice law is scaled by 1/sqrt(p_o)), not {:?} Pa",
                 p.relief_pressure
             ));
         }
@@ -102,8 +102,9 @@ impl Relief {
         if lagged && t_c > 0.0 && t_c < 1e-6 {
             return Err(format!(
                 "relief_closing_time_constant must be 0 (the opening time constant) or at least \
-                 1e-6 s with relief_opening_lag, not {t_c} s: a faster reseating makes the \
-                 integrator chatter between the opening and the closing rate"
+                 1e-6 s with relief_opening_lag, relief_inertial and relief_time_constant > 0, \
+                 not {t_c:?} s: a faster reseating makes the integrator chatter between the \
+                 opening and the closing rate"
             ));
         }
         Ok(())

@@ -31,12 +31,32 @@ fn crossed(sg: f64, sr: f64) -> bool {
     }
 }
 
-fn count(n: usize, want: usize) -> Result<(), String> {
+fn count(n: usize, want: usize, what: &str) -> Result<(), String> {
     if n == want {
         Ok(())
     } else {
-        Err(format!("{n} values given, this model has {want}"))
+        Err(format!("{n} values given, this model has {want} {what}"))
     }
+}
+
+/// A value reference in a message: with its variable's name and kind when
+/// this model has one, so that a refusal says what was asked for.
+fn reference(model: usize, vr: u32) -> String {
+    match variable_in(model, vr) {
+        Some(v) => format!(
+            "value reference {vr} ({}, a {:?} {:?})",
+            v.name, v.var_type, v.causality
+        ),
+        None => format!("value reference {vr} (no variable of this model)"),
+    }
+}
+
+/// The variable of the i-th of `vrs` (a model's states or derivatives), by
+/// name, for a message.
+fn nth_name(vrs: &[u32], i: usize) -> &'static str {
+    vrs.get(i)
+        .and_then(|&r| crate::variables::variable(r))
+        .map_or("?", |v| v.name)
 }
 
 /// Room for a model's states and Real inputs in the directional
@@ -57,7 +77,7 @@ where
     /// (a Co-Simulation one keeps a pump's lag in closed form instead; the
     /// core refuses its ME calls, this keeps the slices in bounds anyway).
     fn state_layout(&self, n: usize) -> Result<(), String> {
-        count(n, self.state_count())?;
+        count(n, self.state_count(), "continuous states")?;
         if N + Q + self.model.extra_states().len() != n {
             return Err("this instance has no Model Exchange states".into());
         }
@@ -81,7 +101,11 @@ where
     pub fn set_continuous_states(&mut self, xs: &[f64]) -> Result<(), String> {
         self.state_layout(xs.len())?;
         if let Some(i) = xs.iter().position(|v| !v.is_finite()) {
-            return Err(format!("state {i} = {} is not finite; states kept", xs[i]));
+            return Err(format!(
+                "state {i} ({}) = {} is not finite; states kept",
+                nth_name(MODELS[self.model_index].states, i),
+                xs[i]
+            ));
         }
         self.x = Vector::<N>::from_column_slice(&xs[..N]);
         self.q = Vector::<Q>::from_column_slice(&xs[N..N + Q]);
@@ -105,7 +129,7 @@ where
     /// (the integrator's scales for x and the quadratures' own, a test
     /// checks). Importers scale their absolute tolerances by these.
     pub fn nominals(&self, out: &mut [f64]) -> Result<(), String> {
-        count(out.len(), self.state_count())?;
+        count(out.len(), self.state_count(), "continuous states")?;
         out.copy_from_slice(MODELS[self.model_index].state_nominals);
         Ok(())
     }
@@ -117,21 +141,27 @@ where
         out[..N].copy_from_slice(dx.as_slice());
         out[N..N + Q].copy_from_slice(dq.as_slice());
         self.model.extra_derivatives(self.time, &mut out[N + Q..]);
-        if out.iter().all(|v| v.is_finite()) {
-            Ok(())
-        } else {
-            Err("a derivative is not finite".into())
+        match out.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(format!(
+                "{} = {} is not finite",
+                nth_name(MODELS[self.model_index].derivatives, i),
+                out[i]
+            )),
         }
     }
 
     pub fn event_indicators(&mut self, out: &mut [f64]) -> Result<(), String> {
-        count(out.len(), E)?;
+        count(out.len(), E, "event indicators")?;
         self.sync_inputs();
         out.copy_from_slice(self.model.indicators(self.time, &self.x).as_slice());
-        if out.iter().all(|v| v.is_finite()) {
-            Ok(())
-        } else {
-            Err("an event indicator is not finite".into())
+        match out.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(format!(
+                "event indicator {i} ({}) = {} is not finite",
+                Self::event_name(i),
+                out[i]
+            )),
         }
     }
 
@@ -323,7 +353,8 @@ where
                     Ok(v)
                 }
                 _ => Err(format!(
-                    "value reference {u} is not a Real output, state or state derivative"
+                    "{} is not a Real output, state or state derivative",
+                    reference(model, u)
                 )),
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -344,7 +375,8 @@ where
                 }
                 _ => {
                     return Err(format!(
-                        "value reference {k} is not a Real input or parameter"
+                        "{} is not a Real input or parameter",
+                        reference(model, k)
                     ))
                 }
             };
@@ -423,7 +455,8 @@ where
                     .map(|v| v.name)
                     .collect();
                 return Err(format!(
-                    "value reference {k} is not a continuous state or a Real input ({})",
+                    "{} is not a continuous state or a Real input ({})",
+                    reference(model, k),
                     names.join(", ")
                 ));
             };
@@ -447,7 +480,8 @@ where
                 );
             if !known {
                 return Err(format!(
-                    "value reference {u} is not a state derivative or a Real output"
+                    "{} is not a state, state derivative or Real output",
+                    reference(model, u)
                 ));
             }
             *o = cols[..knowns.len()]

@@ -229,11 +229,19 @@ where
         // Make the modes consistent with the initial state before the first step.
         self.integrator
             .settle(&mut self.model)
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| Self::describe_failure(&e))?;
         self.x = self.integrator.x;
         self.modes = self.model.mode();
-        if !self.x.iter().all(|v| v.is_finite()) {
-            return Err("the initial state is not finite".into());
+        if let Some(i) = self.x.iter().position(|v| !v.is_finite()) {
+            let name = crate::variables::MODELS[self.model_index]
+                .states
+                .get(i)
+                .and_then(|&r| crate::variables::variable(r))
+                .map_or("?", |v| v.name);
+            return Err(format!(
+                "the initial state is not finite: {name} = {:?}",
+                self.x[i]
+            ));
         }
         self.integrator.mark_peaks(self.time, Some(self.x));
         self.initialized = true;
@@ -459,7 +467,7 @@ where
         }
         if let Some(stop) = self.stop_time {
             if stop.is_nan() || stop < self.start_time {
-                return Err("the stop time is before the start time".into());
+                return Err("the stop time is NaN or before the start time".into());
             }
         }
         if self.time < self.start_time {
@@ -501,6 +509,20 @@ where
     /// The name of event indicator k (or of a re-check that switched).
     pub fn event_name(k: usize) -> &'static str {
         P::EVENT_NAMES.get(k).copied().unwrap_or("mode re-check")
+    }
+
+    /// The integrator's failure in the model's words: a switching that
+    /// chatters by its name, which a Co-Simulation user knows, not only by
+    /// the indicator's number.
+    pub(crate) fn describe_failure(e: &SolverError) -> String {
+        match *e {
+            SolverError::Chattering { t, indicator } => format!(
+                "the {} switching (event indicator {indicator}) keeps switching without time \
+                 advancing at t = {t:?} s",
+                Self::event_name(indicator)
+            ),
+            _ => e.to_string(),
+        }
     }
 
     pub fn describe_modes(&self) -> String {
@@ -607,6 +629,7 @@ where
             kind: FailureKind::Refused,
             reason,
             time_reached: self.time,
+            advice: "",
         }
     }
 
@@ -649,7 +672,7 @@ where
         let r = self
             .integrator
             .advance_to(&mut self.model, t_end, |k, te| ahead.push(k, te));
-        let (reason, reached) = match r {
+        let (reason, reached, advice) = match r {
             Ok(()) => {
                 // Accepted steps are finite (checked in the integrator), and
                 // so is their continuous output; GetReal checks again.
@@ -663,8 +686,15 @@ where
                     self.model.max_internal_steps()
                 ),
                 t,
+                "Raise max_internal_steps, or take shorter communication steps",
             ),
-            Err(e) => (e.to_string(), e.time()),
+            Err(e) => (
+                Self::describe_failure(&e),
+                e.time(),
+                "With inputs coupled to another FMU's outputs, a smaller communication step may keep \
+                 the coupling stable (the recommended step: README, \"Coupling to a drivetrain\", in the \
+                 project's repository)",
+            ),
         };
         // Keep the state at the communication point; start over from it.
         self.restart_here(false);
@@ -672,6 +702,7 @@ where
             kind: FailureKind::Integration,
             reason,
             time_reached: reached,
+            advice,
         })
     }
 }

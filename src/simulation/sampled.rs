@@ -119,18 +119,25 @@ impl SampledSimulation {
     /// Advance from `t` by `h`: every sample in (t, t + h], the one at the
     /// end included (to rounding), with the input of this step.
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
-        if !(h.is_finite() && h > 0.0 && self.is_now(t, h)) {
+        // The step first: whether t is now depends on h.
+        let wrong = if !(h.is_finite() && h > 0.0) {
+            Some(format!(
+                "communication step {h:?} must be positive and finite"
+            ))
+        } else if !self.is_now(t, h) {
+            Some(format!(
+                "communication point {t:?} does not match the FMU's time {:?}",
+                self.time
+            ))
+        } else {
+            None
+        };
+        if let Some(reason) = wrong {
             return Err(StepFailure {
                 kind: FailureKind::Refused,
-                reason: if self.is_now(t, h) {
-                    format!("communication step {h:?} must be positive and finite")
-                } else {
-                    format!(
-                        "communication point {t:?} does not match the FMU's time {:?}",
-                        self.time
-                    )
-                },
+                reason,
                 time_reached: self.time,
+                advice: "",
             });
         }
         let end = self.time + h;
@@ -139,6 +146,7 @@ impl SampledSimulation {
                 kind: FailureKind::Refused,
                 reason,
                 time_reached: self.time,
+                advice: "",
             });
         }
         if end <= self.time {
@@ -146,6 +154,7 @@ impl SampledSimulation {
                 kind: FailureKind::Refused,
                 reason: format!("step {h:?} is too small to advance from t = {t:?}"),
                 time_reached: self.time,
+                advice: "",
             });
         }
         // A sample at the step's end counts though the master's sum of
@@ -168,6 +177,7 @@ impl SampledSimulation {
                     self.params.sample_period
                 ),
                 time_reached: self.time,
+                advice: "",
             });
         }
         self.events.count = 0;

@@ -982,3 +982,22 @@ fn a_lagging_swash_plate_has_its_partial_derivatives_in_co_simulation() {
         "{flow}"
     );
 }
+
+/// A switching that chatters is named, as a Co-Simulation user knows it,
+/// not only by its indicator's number (the message said "event indicator
+/// 0 keeps switching").
+#[test]
+fn a_chattering_switching_is_named() {
+    use crate::solver::SolverError;
+    let e = SolverError::Chattering {
+        t: 2.5,
+        indicator: 0,
+    };
+    let m = Sim::describe_failure(&e);
+    assert!(
+        m.contains("the motor stiction switching (event indicator 0)") && m.contains("2.5"),
+        "{m}"
+    );
+    let other = SolverError::TooManySteps { t: 1.0 };
+    assert_eq!(Sim::describe_failure(&other), other.to_string());
+}

@@ -700,6 +700,8 @@ def test_a_relief_opening_lag_it_cannot_integrate_is_refused_with_the_reason(tra
     on.set({"relief_opening_lag": True, "valve_opening": 0.0, **bad})
     assert status_of(lambda: f.exitInitializationMode()) == fmi2Error
     assert reason in on.log.text(), on.log.text()
+    # The value as set, in its shortest form (1e-100 was 101 digits).
+    assert f"not {next(iter(bad.values()))!r} " in on.log.text(), on.log.text()
     on.set(mended)
     f.exitInitializationMode()
     for k in range(300):

@@ -182,7 +182,8 @@ def test_model_exchange_calls_are_refused_by_a_co_simulation_instance(model):
     assert set_time(f.component, 0.1) == fmi2Error
     assert set_states(f.component, x, ns) == fmi2Error
     assert new_discrete(f.component) == fmi2Error
-    assert "not allowed in state StepComplete" in inst.log.text()
+    assert "is for ModelExchange instances; this one is CoSimulation" in inst.log.text()
+    assert "not allowed in state" not in inst.log.text()
     # The instance is unharmed: it steps from where it was.
     f.doStep(0.0, model.dt)
     inst.free()

@@ -371,6 +371,10 @@ def test_null_arrays_and_unknown_references(model):
     assert status_of(lambda: f.getReal([0])) == fmi2Error
     assert status_of(lambda: f.getBoolean([10**9])) == fmi2Error
     assert f.fmi2GetReal(f.component, None, 0, None) == 0  # zero count: nothing to do
+    # A NULL pointer for a call's one answer is named, not called an array.
+    inst.log.clear()
+    assert status_of(lambda: f.fmi2GetRealStatus(f.component, fmi2LastSuccessfulTime, None)) == fmi2Error
+    assert "fmi2GetRealStatus: value is NULL" in inst.log.text()
     f.doStep(0.0, model.dt)
     inst.free()
 
@@ -426,6 +430,9 @@ def test_a_step_beyond_the_work_cap_is_discarded_and_recoverable(solver_model):
     assert status_of(lambda: f.doStep(t, big)) == fmi2Discard
     text = inst.log.text()
     assert f"max_internal_steps = {cap}" in text and "reached t =" in text
+    # What to do about it: the budget's own remedy, and how to go on.
+    assert "Raise max_internal_steps" in text and "coupling" not in text
+    assert "stepFailed: restore a saved state with fmi2SetFMUstate, or fmi2Reset" in text
     assert f.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(t)
     kept = inst.get(harness.real_outputs(model.fmu))
     assert status_of(lambda: f.doStep(t, 1e-3)) == fmi2Error  # stepFailed: no more steps
