@@ -798,9 +798,12 @@ where
 
 /// The slope at 0 from values at 0, h and 2h (h may be negative): one-sided
 /// and of second order, exact for a quadratic, where a central difference
-/// would straddle a bound.
+/// would straddle a bound. Formed from the differences, so that a flat
+/// output (a peak while its pressure falls) has slope 0 exactly: 4 f1 -
+/// 3 f0 - f2 rounds, and over h = 1e-7 s a few rounding steps of 1e7 Pa
+/// came out as +-0.04 Pa/s.
 pub(crate) fn one_sided_slope(f0: f64, f1: f64, f2: f64, h: f64) -> f64 {
-    (4.0 * f1 - 3.0 * f0 - f2) / (2.0 * h)
+    (4.0 * (f1 - f0) - (f2 - f0)) / (2.0 * h)
 }
 
 /// What a get call evaluates at most once however many values it reads.

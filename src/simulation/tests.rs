@@ -206,9 +206,9 @@ fn a_controller_step_over_too_many_samples_is_refused() {
     assert!(c.samples as f64 > MAX_SAMPLES_PER_STEP - 2.0);
 }
 
-/// An input set at a communication point restarts the integrator there:
-/// the run equals one that started from that point's state with the new
-/// input, and a run that never changed it differs.
+/// An input set at a communication point restarts the integrator there,
+/// from that point's state: the new input acts from there, and an input
+/// moved by a rounding step changes nothing beyond the tolerance.
 #[test]
 fn an_input_change_restarts_at_the_communication_point() {
     let mut a = started(DIGITAL);
@@ -233,16 +233,36 @@ fn an_input_change_restarts_at_the_communication_point() {
     }
     let (qa, qb) = (read(&mut a, vr::PUMP_FLOW), read(&mut b, vr::PUMP_FLOW));
     assert!(qa < 0.7 * qb, "pump 4 off: {qa} against {qb}");
-    // Before the change both runs are the same.
-    let mut c = started(DIGITAL);
-    for k in 0..150 {
-        c.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+    // The restart is from the state at the communication point, not from
+    // where the integrator had run ahead: an input moved by a rounding step
+    // restarts there too, and the run then stays within the tolerance of
+    // one never restarted. (Restarted from the state ahead,
+    // at the point's time, it ran ahead of it by the lead, up to 1e-1 of
+    // the pressure.)
+    let mut e = started(DIGITAL);
+    let mut f = started(DIGITAL);
+    let mut worst = 0.0f64;
+    for k in 0..300 {
+        let t = k as f64 * 1e-3;
+        if k == 150 {
+            set_reals(
+                &mut e,
+                &[vr::PUMP_SPEED],
+                &[151.42476590302803 * (1.0 + 1e-15)],
+            )
+            .unwrap();
+            assert!(e.inputs_touched);
+        }
+        e.do_step(t, 1e-3).unwrap();
+        f.do_step(t, 1e-3).unwrap();
+        for (r, scale) in [(vr::PUMP_PRESSURE, 1e7), (vr::MOTOR_SPEED, 100.0)] {
+            worst = worst.max((read(&mut e, r) - read(&mut f, r)).abs() / scale);
+        }
     }
-    let mut d = started(DIGITAL);
-    for k in 0..150 {
-        d.do_step(k as f64 * 1e-3, 1e-3).unwrap();
-    }
-    assert_eq!(c, d);
+    assert!(
+        worst < 1e-4,
+        "restarted run off by {worst:e} of the nominals"
+    );
 }
 
 /// A doStep the integrator cannot finish keeps the state of the last
@@ -1000,4 +1020,22 @@ fn a_chattering_switching_is_named() {
     );
     let other = SolverError::TooManySteps { t: 1.0 };
     assert_eq!(Sim::describe_failure(&other), other.to_string());
+}
+
+/// A flat output's one-sided slope is 0 exactly, as a running maximum's
+/// must be while its pressure falls (4 f1 - 3 f0 - f2 gave rounding steps
+/// of 1e7 Pa over 2e-7 s, up to +-0.04 Pa/s, negative among them); and the
+/// slope is still exact for a quadratic.
+#[test]
+fn a_flat_output_has_slope_zero_exactly() {
+    use super::one_sided_slope;
+    for k in 0..50 {
+        let c = 1.2e7 + k as f64 * 0.37;
+        for h in [1e-7, -1e-7, 1e-3] {
+            assert_eq!(one_sided_slope(c, c, c, h), 0.0, "{c} {h}");
+        }
+    }
+    let f = |t: f64| 3.0 + 2.0 * t - 5.0 * t * t;
+    let h = 0.25;
+    assert!((one_sided_slope(f(0.0), f(h), f(2.0 * h), h) - 2.0).abs() < 1e-14);
 }
