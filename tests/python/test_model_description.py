@@ -298,6 +298,13 @@ def test_the_two_fmus_share_value_references_and_differ_in_the_pump():
     for name in shared:
         assert d[name].valueReference == h[name].valueReference, name
         assert d[name].unit == h[name].unit, name
+    # The traditional FMU's own words where the pump differs: none of its
+    # variables describes the gear pumps' delivering, friction or idling
+    # (pump_shaft_torque, E_pump_friction and three derivatives did).
+    for name, v in h.items():
+        text = v.description or ""
+        for gear in ("delivering pumps", "the pumps' friction", "idling pumps' torque", "idling pumps take, w_p"):
+            assert gear not in text, (name, text)
 
 
 def test_co_simulation_capabilities(model):
