@@ -242,10 +242,19 @@ def test_the_logged_events_are_the_references(name):
     import json
 
     events, count = harness.logged_events(harness.drivetrain_scenario(name), MODEL.fmu, tolerance=1e-10)
-    ref = [e["t"] for e in json.loads((harness.REFERENCE / "drivetrain_events.json").read_text())[name]
-           if e["cause"] == "event"]
+    every = json.loads((harness.REFERENCE / "drivetrain_events.json").read_text())[name]
+    ref = [e["t"] for e in every if e["cause"] == "event"]
     # The initial state's shaft torque sign (downhill_overrun: T_s = 0 at
-    # the start) is settled in the first step.
+    # the start) is settled in the first step, and logged there; others
+    # the initialisation settles without a log line. So a switching logged
+    # at t = 0 must be one of the reference's at its initial state, of the
+    # same kind, none beyond them.
+    at_start = [what for te, _, what in events if te == 0.0]
+    kind = {"wheel stiction": "wheel", "sign of the shaft torque": "torque"}
+    initial = [e["kind"] for e in every if e["cause"] == "init" and e["t"] == 0.0]
+    assert len(at_start) <= len(initial), (at_start, initial)
+    for what in at_start:
+        assert any(k.startswith(kind[what]) for k in initial), (what, initial)
     located = [e for e in events if e[0] > 0.0]
     times = [e[0] for e in located]
     assert count == len(events)

@@ -519,14 +519,28 @@ def test_tolerance_is_honoured(solver_model):
 
 
 def test_a_tolerance_out_of_range_is_clamped_with_a_warning(solver_model):
-    for tol in (1.0, 1e-15):
-        inst = harness.Instance(solver_model.fmu)
-        assert status_of(lambda: inst.fmu.setupExperiment(tolerance=tol, startTime=0.0)) == fmi2Warning
-        assert "outside [1e-12, 1e-2]" in inst.log.text()
+    """The warning, and the clamped tolerance is the one integrated with:
+    the run equals one at the bound, bit for bit (a run with the tolerance
+    as given passed the warning's check alone)."""
+    model = solver_model
+
+    def run(tol, warned):
+        inst = harness.Instance(model.fmu)
+        s = status_of(lambda: inst.fmu.setupExperiment(tolerance=tol, startTime=0.0))
+        assert s == (fmi2Warning if warned else 0), (tol, s)
+        assert ("outside [1e-12, 1e-2]" in inst.log.text()) == warned
         inst.fmu.enterInitializationMode()
+        inst.set({**model.start_parameters})
+        inst.set(model.start_inputs)
         inst.fmu.exitInitializationMode()
-        inst.fmu.doStep(0.0, 1e-3)
+        for k in range(100):
+            inst.fmu.doStep(k * model.dt, model.dt)
+        out = inst.outputs()
         inst.free()
+        return out
+
+    for tol, bound in ((1.0, 1e-2), (1e-15, 1e-12)):
+        assert run(tol, True) == run(bound, False), tol
 
 
 def test_instances_do_not_interfere(model):

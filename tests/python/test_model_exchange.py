@@ -92,6 +92,10 @@ def test_cvode_on_the_model_exchange_fmu_matches_the_reference(name):
 
 @pytest.mark.parametrize("name", ["startup", "idle_restart", "load_steps"])
 def test_model_exchange_and_co_simulation_agree(name):
+    """The two interfaces agree with each other, to 1e-4 of range: a
+    consistency check, which a fault both share passes (the reference
+    judges each: test_outputs_match_the_reference, and for Model Exchange
+    test_cvode_on_the_model_exchange_fmu_matches_the_reference)."""
     me = me_run(name)
     cs = instantaneous_peaks(harness.simulate(harness.scenario(name), OUTPUTS))
     bad = [f"{o}: {d:.2e}" for o in OUTPUTS for d, _ in [deviation(me, cs, o)] if d > 1e-4]

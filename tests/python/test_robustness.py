@@ -347,7 +347,11 @@ def test_integer_parameter_checks(model):
     inst = harness.Instance(model.fmu)
     if model.solver:
         vr = inst.vr("max_internal_steps")
-        assert inst.fmu.getInteger  # present
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        assert inst.fmu.getInteger([vr]) == [100000]
+        inst.fmu.setInteger([vr], [40])  # a legal value is taken
+        assert inst.fmu.getInteger([vr]) == [40]
         assert status_of(lambda: inst.fmu.setInteger([vr], [0])) == fmi2Error
         assert "out of range" in inst.log.text()
         assert status_of(lambda: inst.fmu.setReal([vr], [5.0])) == fmi2Error

@@ -166,15 +166,16 @@ CREEP = duty_cycle._cycle("creep", "the full cycle's creep alone", [
 ])
 
 
-@pytest.mark.parametrize("strategy", ["a", "b"])
-def test_digital_pump_creeps_without_a_limit_cycle(strategy):
+def test_digital_pump_creeps_without_a_limit_cycle():
     # an estimate of the leakage of all four pumps, whichever deliver, fed the
     # measured pressure back into the flow: (b) held a 1.4 Hz limit cycle of
-    # +-4 rad/s on the creep (2.0 rad/s RMS)
-    s = runner.run(runner.Case(strategy, CREEP)).series
+    # +-4 rad/s on the creep (2.0 rad/s RMS). (a) cannot show it: below one
+    # pump step (about 10 rad/s) it dithers between codes 0 and 1 by 2.8 rad/s
+    # RMS, with or without that fault; the estimate itself is checked for
+    # both controllers above.
+    s = runner.run(runner.Case("b", CREEP)).series
     e = (s["motor_speed"] - s["speed_demand"])[s["time"] > 3.0]
-    bound = {"a": 3.5, "b": 0.5}[strategy]  # (a) dithers by a pump step at 50 Hz
-    assert np.sqrt(np.mean(e ** 2)) < bound
+    assert np.sqrt(np.mean(e ** 2)) < 0.5
 
 
 def test_speed_pi_anti_windup():
