@@ -7,3 +7,9 @@ include!(concat!(env!("OUT_DIR"), "/variables.rs"));
 pub fn variable_in(model: usize, vr: u32) -> Option<&'static Variable> {
     variable(vr).filter(|v| v.in_model(model))
 }
+
+/// The name of the variable with value reference `vr`, for a message ("?"
+/// for a reference no model has).
+pub fn name_of(vr: u32) -> &'static str {
+    variable(vr).map_or("?", |v| v.name)
+}

@@ -56,7 +56,7 @@ pub unsafe extern "C" fn fmi2GetReal(
                     .zip(out.iter())
                     .find(|(_, x)| !x.is_finite())
                     .map_or((0, f64::NAN), |(&vr, &x)| (vr, x));
-                let name = crate::variables::variable(vr).map_or("?", |v| v.name);
+                let name = crate::variables::name_of(vr);
                 inst.fail(
                     Status::Error,
                     &format!("{F}: {name} (value reference {vr}) is {x}, not finite"),
@@ -229,7 +229,7 @@ pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
         ) else {
             return null_array(inst, F);
         };
-        let name = |r: u32| crate::variables::variable(r).map_or("?", |v| v.name);
+        let name = crate::variables::name_of;
         if let Some(i) = seed.iter().position(|s| !s.is_finite()) {
             return inst.fail(
                 Status::Error,

@@ -59,9 +59,10 @@ pub const EVENT_NAMES: [&str; NE] = [
 ];
 
 /// Nominal magnitudes of the states, the table's (100 bar, about 1000 rpm,
-/// 60 l/min: the pumps' full flow is 44 l/min at the default 1475 rpm). The integrator's absolute
-/// tolerances are the relative one times these, as the reference's are,
-/// and Model Exchange importers scale theirs by the same nominals.
+/// 60 l/min: the pumps' full flow is 44 l/min at the default 1475 rpm).
+/// The integrator's absolute tolerances are the relative one times these,
+/// as the reference's are, and Model Exchange importers scale theirs by
+/// the same nominals.
 pub const STATE_SCALE: [f64; NX] = [
     nominal::PUMP_PRESSURE,
     nominal::MOTOR_PRESSURE,

@@ -51,14 +51,6 @@ fn reference(model: usize, vr: u32) -> String {
     }
 }
 
-/// The variable of the i-th of `vrs` (a model's states or derivatives), by
-/// name, for a message.
-fn nth_name(vrs: &[u32], i: usize) -> &'static str {
-    vrs.get(i)
-        .and_then(|&r| crate::variables::variable(r))
-        .map_or("?", |v| v.name)
-}
-
 /// Room for a model's states and Real inputs in the directional
 /// derivatives, which allocate nothing.
 const MAX_STATES: usize = 64;
@@ -103,7 +95,7 @@ where
         if let Some(i) = xs.iter().position(|v| !v.is_finite()) {
             return Err(format!(
                 "state {i} ({}) = {} is not finite; states kept",
-                nth_name(MODELS[self.model_index].states, i),
+                super::nth_name(MODELS[self.model_index].states, i),
                 xs[i]
             ));
         }
@@ -145,7 +137,7 @@ where
             None => Ok(()),
             Some(i) => Err(format!(
                 "{} = {} is not finite",
-                nth_name(MODELS[self.model_index].derivatives, i),
+                super::nth_name(MODELS[self.model_index].derivatives, i),
                 out[i]
             )),
         }

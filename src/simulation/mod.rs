@@ -233,11 +233,7 @@ where
         self.x = self.integrator.x;
         self.modes = self.model.mode();
         if let Some(i) = self.x.iter().position(|v| !v.is_finite()) {
-            let name = crate::variables::MODELS[self.model_index]
-                .states
-                .get(i)
-                .and_then(|&r| crate::variables::variable(r))
-                .map_or("?", |v| v.name);
+            let name = nth_name(crate::variables::MODELS[self.model_index].states, i);
             return Err(format!(
                 "the initial state is not finite: {name} = {:?}",
                 self.x[i]
@@ -794,6 +790,12 @@ where
             Err(format!("the derivative of {} is not finite", v.name))
         }
     }
+}
+
+/// The name of the i-th of `vrs` (a model's states or derivatives), for a
+/// message.
+pub(crate) fn nth_name(vrs: &[u32], i: usize) -> &'static str {
+    vrs.get(i).map_or("?", |&r| crate::variables::name_of(r))
 }
 
 /// The slope at 0 from values at 0, h and 2h (h may be negative): one-sided
