@@ -541,8 +541,16 @@ def main(argv=None):
     ap.add_argument("--no-convergence", action="store_true")
     ap.add_argument("--quick", action="store_true", help="convergence at three steps only")
     a = ap.parse_args(argv)
+    # The convergence grid's range: below it the 42 s drive takes hours and
+    # gigabytes; above it the coupling is unstable long before.
+    if not 1e-4 <= a.step <= 0.1:
+        ap.error(f"--step must be between 1e-4 and 0.1 s (1e-3 recommended; the coupling is stable up to "
+                 f"about 2 ms), not {a.step:g}")
     out = pathlib.Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        ap.error(f"cannot write to --out {out}: {e}")
     print(f"closed-loop drive, Gauss-Seidel with input extrapolation, h = {a.step:g} s", flush=True)
     res, stop = run_drive(a.step)
     if res.failed:

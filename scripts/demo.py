@@ -33,9 +33,19 @@ def main():
     ap.add_argument("--pump-speed", type=float, default=723e-6 / (30e-6 / (2 * math.pi)))
     ap.add_argument("--load", type=float, default=60.0)
     a = ap.parse_args()
+    if not pathlib.Path(a.fmu).is_file():
+        ap.error(f"no FMU at {a.fmu} (build it with `cargo xtask fmu`)")
+    # Below these the summary's shares divide by a pump energy of 0.
+    if not a.stop_time > 0.0:
+        ap.error(f"--stop-time must be positive, not {a.stop_time:g}")
+    if not a.pump_speed > 0.0:
+        ap.error(f"--pump-speed must be positive, not {a.pump_speed:g}")
 
     out = pathlib.Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        ap.error(f"cannot write to --out {out}: {e}")
     res = simulate_fmu(
         a.fmu,
         stop_time=a.stop_time,

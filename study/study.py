@@ -159,13 +159,33 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: cores)")
     ap.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     a = ap.parse_args(argv)
+    # What can be refused is refused before minutes of runs, not after.
+    for name, n in (("--draws", a.draws), ("--workers", a.workers)):
+        if n is not None and n < 1:
+            ap.error(f"{name} must be at least 1, not {n}")
+    try:
+        a.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"cannot write the report to --out {a.out}: {e}", file=sys.stderr)
+        return 2
 
     t0 = time.perf_counter()
     cycle = "short" if a.quick else "full"
     missing = [str(p) for p in (runner.fmu_path(k) for k in runner.FMUS) if not p.exists()]
     if missing:
-        print("missing FMU(s): " + ", ".join(missing), file=sys.stderr)
+        print("missing FMU(s): " + ", ".join(missing) + " (build them with `cargo xtask fmu`, or name them "
+              "with DHT_FMU and HT_FMU)", file=sys.stderr)
         return 2
+    client = cluster = None
+    if a.scheduler:
+        # A scheduler is reached before the main runs, so that a wrong
+        # address costs seconds; a LocalCluster is started only when needed.
+        try:
+            client, cluster = sweep.client_for(a.scheduler, a.workers)
+        except (OSError, ValueError) as e:
+            print(f"cannot reach the Dask scheduler at {a.scheduler}: {e}\n(start one with `dask scheduler`, "
+                  "or leave out --scheduler for a LocalCluster)", file=sys.stderr)
+            return 2
     print(f"main runs on the {cycle} cycle ({duty_cycle.get(cycle).duration:g} s), loss models on:")
     try:
         results = main_runs(cycle)
@@ -175,13 +195,16 @@ def main(argv=None):
         alternatives = alternative_runs(cycle, results)
     except runner.FMUError as e:
         print(f"a main run failed, so there is nothing to report:\n{e}", file=sys.stderr)
+        if client is not None:
+            client.close()
         return 1
 
     cases = sweep_cases(a.quick)
     mcc = mc_cases(a.quick, a.draws)
     where = f"at {a.scheduler}" if a.scheduler else f"(LocalCluster, {a.workers or os.cpu_count()} workers)"
     t1 = time.perf_counter()
-    client, cluster = sweep.client_for(a.scheduler, a.workers)
+    if client is None:
+        client, cluster = sweep.client_for(None, a.workers)
     try:
         workers = len(client.scheduler_info()["workers"])
         print(f"sweep: {len(cases)} runs on Dask {where}")

@@ -651,3 +651,29 @@ def test_report_is_written_with_its_intervals(cluster, tmp_path):
         e = [m["E_electric"] for m in mc if m["strategy"] == st]
         lo, hi = np.quantile(e, [0.05, 0.95])
         assert lo <= main[st]["E_electric"] <= hi, st
+
+
+@pytest.mark.parametrize("argv", [["--draws", "0"], ["--workers", "-2"], ["--draws", "-5"]])
+def test_the_study_refuses_a_bad_count_before_it_runs(argv, capsys):
+    """--draws 0 meant the default, -5 an empty Monte Carlo reported as
+    done, --workers -2 a cluster of no workers that hung: each is now
+    refused at once, with the reason."""
+    from study import study
+    with pytest.raises(SystemExit) as e:
+        study.main(argv)
+    assert e.value.code == 2
+    assert "must be at least 1" in capsys.readouterr().err
+
+
+def test_the_study_and_the_drive_refuse_what_they_cannot_write_or_run_before_they_run(capsys):
+    """An --out that cannot be made failed only after all the runs; a drive
+    step of 0 divided by zero, of 100 s ran to NaN figures with exit 0."""
+    from study import study
+    from cosim import drive
+    assert study.main(["--out", "/dev/null/x"]) == 2
+    assert "cannot write the report" in capsys.readouterr().err
+    for step in ("0", "100", "nan"):
+        with pytest.raises(SystemExit) as e:
+            drive.main(["--step", step])
+        assert e.value.code == 2
+        assert "--step must be between" in capsys.readouterr().err

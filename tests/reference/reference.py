@@ -1936,6 +1936,13 @@ def main():
     ap.add_argument("--outdir", default=HERE,
                     help="where the CSVs and events.json go (default: next to this script)")
     a = ap.parse_args()
+    if not 0.0 < a.rtol < 1.0:
+        ap.error("--rtol must be between 0 and 1, not %g" % a.rtol)
+    if a.convergence and a.only:
+        known = {s["name"] for s in all_scenarios()["scenarios"]}
+        unknown = [n for n in a.only if n not in known]
+        if unknown:
+            ap.error("unknown scenario(s) %s; known: %s" % (", ".join(unknown), ", ".join(sorted(known))))
     if a.rtol > 1e-10:
         print("note: rtol %g is looser than the 1e-10 the reference CSVs are made with" % a.rtol)
     if a.check:

@@ -1,17 +1,5 @@
-//! Project tasks: `cargo xtask <task>`.
-//!
-//!   fmu    build the release library and package the four FMUs
-//!          (DigitalHydrostaticTransmission, HydrostaticTransmission, Drivetrain,
-//!          DriveController) and fmu/DriveSystem.ssp
-//!   demo   build the FMU, simulate the paper's start-up through fmpy, write a CSV, a PNG and a summary
-//!   test   everything CI checks, with its own set-up (Debian packages, Python venv, cargo-fuzz)
-//!   fuzz   run the fuzz targets longer by hand: cargo xtask fuzz [SECONDS each, default 600]
-//!   bench  criterion benchmarks and the cost/accuracy table (target/bench/table.md)
-//!   study  build the FMUs and run the efficiency study of the strategies
-//!          (out/study/report.md); options go to `python -m study`
-//!   drivetrain  build the FMUs, run the coupled drive and the convergence study
-//!          (out/drivetrain/: drive.csv, drive.png, coupling.md, coupling.png);
-//!          options go to `python -m cosim.drive`
+//! Project tasks: `cargo xtask <task>`; `cargo xtask --help` prints them
+//! (`TASKS` below).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -466,24 +454,85 @@ fn task_bench(extra: &[String]) -> Result<(), String> {
     std::fs::write(&table, md).map_err(|e| e.to_string())
 }
 
+/// The tasks, as `cargo xtask --help` prints them.
+const TASKS: &str = "\
+usage: cargo xtask <task> [options]
+
+  fmu         build the release library and package the four FMUs
+              (DigitalHydrostaticTransmission, HydrostaticTransmission, Drivetrain,
+              DriveController) and fmu/DriveSystem.ssp
+  demo        build the FMU, simulate the paper's start-up through fmpy, write a CSV,
+              a PNG and a summary (out/); options go to scripts/demo.py:
+              [--out DIR] [--stop-time S] [--pump-speed RAD_S] [--load N_M]
+  test        everything CI checks, with its own set-up (Debian packages, Python venv,
+              cargo-fuzz)
+  fuzz        run the fuzz targets longer by hand: fuzz [SECONDS each, default 600]
+  bench       criterion benchmarks and the cost/accuracy table (target/bench/table.md):
+              [--quick] [--table-only]
+  study       build the FMUs and run the efficiency study of the strategies
+              (out/study/report.md); options go to `python -m study`:
+              [--quick] [--scheduler ADDR] [--workers N] [--draws N] [--out DIR]
+  drivetrain  build the FMUs, run the coupled drive and the convergence study
+              (out/drivetrain/); options go to `python -m cosim.drive`:
+              [--out DIR] [--step H] [--quick] [--no-convergence]
+";
+
+/// A task that takes no options refuses any, rather than run without them
+/// (`test --quick` would start the whole suite).
+fn no_options(task: &str, extra: &[String]) -> Result<(), String> {
+    match extra.first() {
+        None => Ok(()),
+        Some(a) => Err(format!(
+            "`cargo xtask {task}` takes no options, not `{a}` (cargo xtask --help)"
+        )),
+    }
+}
+
+/// fuzz's one optional argument: whole seconds per target, at least 1 (0
+/// would mean no limit to libFuzzer).
+fn fuzz_seconds(extra: &[String]) -> Result<u64, String> {
+    match extra {
+        [] => Ok(600),
+        [s] => s.parse::<u64>().ok().filter(|&n| n >= 1).ok_or(format!(
+            "cargo xtask fuzz SECONDS: a whole number of seconds of at least 1, not `{s}`"
+        )),
+        [_, a, ..] => Err(format!(
+            "cargo xtask fuzz takes one argument, SECONDS; not `{a}`"
+        )),
+    }
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let extra = args.get(1..).unwrap_or(&[]);
     let r = match args.first().map(String::as_str) {
-        Some("fmu") => task_fmu().map(|_| ()),
-        Some("demo") => task_demo(&args[1..]),
-        Some("test") => task_test(),
-        Some("bench") => task_bench(&args[1..]),
-        Some("study") => task_study(&args[1..]),
-        Some("drivetrain") => task_drivetrain(&args[1..]),
-        Some("fuzz") => {
-            let secs = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(600);
+        Some("--help" | "-h" | "help") => {
+            print!("{TASKS}");
+            return ExitCode::SUCCESS;
+        }
+        Some("fmu") => no_options("fmu", extra).and_then(|_| task_fmu().map(|_| ())),
+        Some("demo") => task_demo(extra),
+        Some("test") => no_options("test", extra).and_then(|_| task_test()),
+        Some("bench") => match extra
+            .iter()
+            .find(|a| *a != "--quick" && *a != "--table-only")
+        {
+            Some(a) => Err(format!(
+                "cargo xtask bench takes --quick and --table-only, not `{a}`"
+            )),
+            None => task_bench(extra),
+        },
+        Some("study") => task_study(extra),
+        Some("drivetrain") => task_drivetrain(extra),
+        Some("fuzz") => fuzz_seconds(extra).and_then(|secs| {
             fuzz(secs).map(|r| {
                 for (t, runs) in r {
                     println!("{t}: {runs}, no crash");
                 }
             })
-        }
-        _ => Err("usage: cargo xtask <fmu | demo [--out DIR] | test | fuzz [SECONDS] | bench [--quick] [--table-only] | study [--quick] [--scheduler ADDR] [--workers N] [--out DIR] | drivetrain [--out DIR] [--step H] [--quick] [--no-convergence]>".into()),
+        }),
+        Some(other) => Err(format!("unknown task `{other}`\n{TASKS}")),
+        None => Err(format!("no task given\n{TASKS}")),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -491,5 +540,27 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// `fuzz abc` ran 600 s a target and `fuzz 0` without a limit; `fmu
+    /// --bogus` and `test --anything` ran as if nothing were wrong.
+    #[test]
+    fn bad_task_arguments_are_refused() {
+        assert_eq!(fuzz_seconds(&[]), Ok(600));
+        assert_eq!(fuzz_seconds(&args(&["20"])), Ok(20));
+        for bad in [&["abc"][..], &["0"], &["-1"], &["10", "20"]] {
+            assert!(fuzz_seconds(&args(bad)).is_err(), "{bad:?}");
+        }
+        assert!(no_options("fmu", &[]).is_ok());
+        assert!(no_options("test", &args(&["--quick"])).is_err());
     }
 }
