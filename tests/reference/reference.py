@@ -1556,6 +1556,14 @@ def all_scenarios():
     return dict(doc, scenarios=doc["scenarios"] + ramps["scenarios"])
 
 
+def check_names(doc, names):
+    """Refuse a scenario name `doc` does not have, listing those it has."""
+    known = [scn["name"] for scn in doc["scenarios"]]
+    for n in names or ():
+        if n not in known:
+            raise SystemExit("unknown scenario %r (known: %s)" % (n, ", ".join(known)))
+
+
 def run(names, rtol, sampling, write=True, outdir=HERE):
     doc = all_scenarios()
     dt = doc["dt"]
@@ -1565,10 +1573,7 @@ def run(names, rtol, sampling, write=True, outdir=HERE):
         with open(evpath) as fh:
             allev = json.load(fh)
     results = {}
-    known = [scn["name"] for scn in doc["scenarios"]]
-    for n in names or ():
-        if n not in known:
-            raise SystemExit("unknown scenario %r (known: %s)" % (n, ", ".join(known)))
+    check_names(doc, names)
     worst = [0.0, 0.0, 0.0]
     for scn in doc["scenarios"]:
         if names and scn["name"] not in names:
@@ -1921,6 +1926,7 @@ def convergence_table(name, scn, dt, sim, columns):
 def convergence(names=DEFAULT_CONVERGENCE):
     doc = all_scenarios()
     dt = doc["dt"]
+    check_names(doc, names)
     for name in names:
         scn = next(s for s in doc["scenarios"] if s["name"] == name)
         convergence_table(name, scn, dt, simulate, make_system(scn).columns)
@@ -1938,11 +1944,6 @@ def main():
     a = ap.parse_args()
     if not 0.0 < a.rtol < 1.0:
         ap.error("--rtol must be between 0 and 1, not %g" % a.rtol)
-    if a.convergence and a.only:
-        known = {s["name"] for s in all_scenarios()["scenarios"]}
-        unknown = [n for n in a.only if n not in known]
-        if unknown:
-            ap.error("unknown scenario(s) %s; known: %s" % (", ".join(unknown), ", ".join(sorted(known))))
     if a.rtol > 1e-10:
         print("note: rtol %g is looser than the 1e-10 the reference CSVs are made with" % a.rtol)
     if a.check:

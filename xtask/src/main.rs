@@ -415,6 +415,16 @@ fn task_test() -> Result<(), String> {
 /// The benchmarks: criterion's, then the table (with the scipy reference
 /// timed in the venv), printed and written to target/bench/table.md.
 fn task_bench(extra: &[String]) -> Result<(), String> {
+    // Refused here, where the options are read, before the build: the
+    // table bench would ignore one it does not know.
+    if let Some(a) = extra
+        .iter()
+        .find(|a| *a != "--quick" && *a != "--table-only")
+    {
+        return Err(format!(
+            "cargo xtask bench takes --quick and --table-only, not `{a}`"
+        ));
+    }
     let fmu = task_fmu()?;
     let python = venv()?;
     if !extra.iter().any(|a| a == "--table-only") {
@@ -513,15 +523,7 @@ fn main() -> ExitCode {
         Some("fmu") => no_options("fmu", extra).and_then(|_| task_fmu().map(|_| ())),
         Some("demo") => task_demo(extra),
         Some("test") => no_options("test", extra).and_then(|_| task_test()),
-        Some("bench") => match extra
-            .iter()
-            .find(|a| *a != "--quick" && *a != "--table-only")
-        {
-            Some(a) => Err(format!(
-                "cargo xtask bench takes --quick and --table-only, not `{a}`"
-            )),
-            None => task_bench(extra),
-        },
+        Some("bench") => task_bench(extra),
         Some("study") => task_study(extra),
         Some("drivetrain") => task_drivetrain(extra),
         Some("fuzz") => fuzz_seconds(extra).and_then(|secs| {
