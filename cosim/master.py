@@ -309,6 +309,55 @@ def _split(name):
     return inst, var
 
 
+def check_setup(system, t_stop, step, start_time=0.0, schedule=None, record=None):
+    """Refuse, with MasterError, what no run of `system` could do: a step
+    that is not a positive finite number or longer than the run, a missing
+    FMU, and an instance or variable name that is not in the FMUs' model
+    descriptions (connections, parameters, schedule, record). Run before
+    any FMU is loaded, so that a typing mistake is one line, not a run of
+    NaN arrays ended by `Result.failed`."""
+    import math
+    import numbers
+
+    from .driver import model_description
+
+    for what, x in (("step", step), ("t_stop", t_stop), ("start_time", start_time)):
+        if not isinstance(x, numbers.Real) or not math.isfinite(x):
+            raise MasterError(f"{what} = {x!r}: a finite number of seconds, please")
+    if step <= 0:
+        raise MasterError(f"step = {step!r} s: the communication step must be > 0")
+    if t_stop - start_time < step * (1 - 1e-9):
+        raise MasterError(f"the run from {start_time:g} to {t_stop:g} s is shorter than one step ({step:g} s)")
+    variables = {}
+    for n, path in system.fmus.items():
+        try:
+            variables[n] = {v.name: v for v in model_description(path).modelVariables}
+        except FileNotFoundError as e:
+            raise MasterError(f"FMU {n!r}: {e}") from None
+        except Exception as e:
+            raise MasterError(f"FMU {n!r}: {path} is not an FMU fmpy can read ({type(e).__name__}: {e})") from None
+
+    def known(inst, name, where):
+        if inst not in variables:
+            raise MasterError(f"{where}: no FMU {inst!r} (the system has {', '.join(variables)})")
+        if name not in variables[inst]:
+            raise MasterError(f"{where}: {inst!r} has no variable {name!r}")
+
+    for a, b in system.connections:
+        for end in (a, b):
+            known(*_split(end), f"connection {a} -> {b}")
+    for n, values in system.parameters.items():
+        for name in values:
+            known(n, name, "parameters")
+    for n, changes in (schedule or {}).items():
+        for _, values in changes:
+            for name in values:
+                known(n, name, "schedule")
+    for n, names in (record or {}).items():
+        for name in names:
+            known(n, name, "record")
+
+
 def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=None,
              schedule=None, record=None, tolerance=None, start_time=0.0):
     """Run `system` from `start_time` to `t_stop` at communication step `step`.
@@ -318,11 +367,13 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
     record: {instance: [variables]}, recorded at every communication point;
     order: the Gauss-Seidel stepping order (default: the FMUs' own).
 
-    A call that fails ends the run: `Result.failed` says why, and the
+    A mistake in the set-up (check_setup) raises MasterError before the
+    run. A call that fails ends the run: `Result.failed` says why, and the
     values recorded so far are kept.
     """
     if method not in ("jacobi", "gauss-seidel"):
         raise MasterError(f"unknown method {method!r} (jacobi, gauss-seidel)")
+    check_setup(system, t_stop, step, start_time, schedule, record)
     names = list(system.fmus)
     order = list(order or names)
     if sorted(order) != sorted(names):
@@ -383,6 +434,8 @@ def simulate(system, t_stop, step, method="jacobi", extrapolate=False, order=Non
                     clock.call(insts[n].fmu.doStep, t, step)
                     end.update(wiring.read([n]))
             t = start_time + (k + 1) * step
+    except MasterError:
+        raise  # a connection no run could make (its types, an algebraic loop)
     except Exception as e:  # a refused or failed call ends the run
         failed = _failure(start_time + k * step, e, insts)
     finally:

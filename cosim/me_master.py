@@ -40,7 +40,7 @@ from fmpy.fmi2 import fmi2Real
 from scipy.integrate import Radau
 
 from .driver import Instance
-from .master import MasterError, Result, _Clock, _failure, _recorders, _Wiring
+from .master import MasterError, Result, _Clock, _failure, _recorders, _Wiring, check_setup
 
 # The resolution in time, relative above 1 s: the bisection's, and how
 # near a scheduled time or a grid point counts as at it. Then how many
@@ -157,12 +157,14 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
       tolerance is rtol times its nominal (fmi2GetNominalsOfContinuousStates);
     max_step: the integrator's largest step (s).
 
-    A call that fails ends the run: `Result.failed` says why, and the
-    values recorded so far are kept. A run that is not a whole number of
-    dt raises MasterError before it starts. `Result.steps` counts the accepted
+    A mistake in the set-up (cosim.master.check_setup) or a run that is
+    not a whole number of dt raises MasterError before it starts. A call
+    that fails ends the run: `Result.failed` says why, and the values
+    recorded so far are kept. `Result.steps` counts the accepted
     integrator steps; `Result.events` the events handled, and
     `Result.state_events` those of them an indicator's crossing caused.
     """
+    check_setup(system, t_stop, dt, start_time, schedule, record)
     n_grid = int(round((t_stop - start_time) / dt))
     if n_grid < 1 or abs(n_grid * dt - (t_stop - start_time)) > 1e-9 * max(1.0, abs(t_stop)):
         raise MasterError(f"the run from {start_time:g} to {t_stop:g} s is not a whole number of dt = {dt:g} s")
@@ -309,6 +311,8 @@ def simulate_me(system, t_stop, dt, schedule=None, record=None, rtol=1e-8, start
                 sys_.set(t, y)
                 sample(k_next)
                 k_next += 1
+    except MasterError:
+        raise  # a connection no run could make (its types, an algebraic loop)
     except Exception as e:  # a refused or failed call ends the run
         failed = _failure(t, e, insts)
     finally:

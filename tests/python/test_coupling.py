@@ -5,6 +5,7 @@ tests/reference/coupled_open_loop.csv)."""
 
 import json
 import math
+import re
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -15,7 +16,7 @@ from fmpy.ssp.simulation import simulate_ssp
 import harness
 from cosim import drive
 from cosim import me_master as cosim_me
-from cosim.master import System, simulate
+from cosim.master import MasterError, System, simulate
 
 SSP = harness.ROOT / "fmu" / "DriveSystem.ssp"
 
@@ -276,6 +277,35 @@ def test_an_algebraic_loop_between_fmus_is_refused_with_the_outputs_named():
     exchange can read either output after its input is set."""
     loop = System({"a": drive.FMUS / "Drivetrain.fmu", "b": drive.FMUS / "Drivetrain.fmu"},
                   [("a.torque_on_motor", "b.motor_speed"), ("b.torque_on_motor", "a.motor_speed")])
-    res = simulate(loop, 0.01, 1e-3)
-    assert res.failed is not None and "algebraic loop" in res.failed, res.failed
-    assert "torque_on_motor" in res.failed
+    with pytest.raises(MasterError, match="algebraic loop.*torque_on_motor"):
+        simulate(loop, 0.01, 1e-3)
+
+
+def test_the_master_refuses_a_setup_mistake_before_it_runs():
+    """A typing mistake in the system, its step or what it records is
+    one MasterError naming it, raised before any FMU is instantiated:
+    not a run of NaN arrays that only `Result.failed` explains, nor a
+    ZeroDivisionError."""
+    system, sched, t_stop = drive.open_loop()
+    fmus, links = system.fmus, system.connections
+    cases = [
+        (lambda: simulate(system, t_stop, 0.0), "step must be > 0"),
+        (lambda: simulate(system, t_stop, float("nan")), "step = nan"),
+        (lambda: simulate(system, 5e-4, 1e-3), "shorter than one step"),
+        (lambda: simulate(System(fmus, [("t.motor_sped", "d.motor_speed")]), 0.01, 1e-3),
+         "'t' has no variable 'motor_sped'"),
+        (lambda: simulate(System(fmus, [("x.motor_speed", "d.motor_speed")]), 0.01, 1e-3), "no FMU 'x'"),
+        (lambda: simulate(System(fmus, links, {"d": {"gear_eficiency": 0.9}}), 0.01, 1e-3),
+         "parameters: 'd' has no variable 'gear_eficiency'"),
+        (lambda: simulate(system, 0.01, 1e-3, record={"t": ["motor_sped"]}), "record: 't' has no"),
+        (lambda: simulate(system, 0.01, 1e-3, schedule={"t": [(0.0, {"pump_sped": 1.0})]}), "schedule: 't'"),
+        (lambda: simulate(System({"t": "fmu/Nope.fmu"}, []), 0.01, 1e-3), "not found"),
+        (lambda: simulate(System({"t": drive.ROOT / "README.md"}, []), 0.01, 1e-3), "not an FMU"),
+        (lambda: simulate(System(fmus, [("t.motor_speed", "d.motor_sped")]), 0.01, 1e-3), "motor_sped"),
+        (lambda: cosim_me.simulate_me(System(fmus, links, {"d": {"gear_eficiency": 0.9}}), 0.01, 1e-3),
+         "gear_eficiency"),
+        (lambda: cosim_me.simulate_me(system, 0.01, 0.0), "step must be > 0"),
+    ]
+    for run, says in cases:
+        with pytest.raises(MasterError, match=re.escape(says)):
+            run()
