@@ -89,8 +89,54 @@ class Case:
         return duty_cycle.get(self.cycle).scaled(self.speed_scale, self.load_scale, self.load_level)
 
 
+# The model each kind of run needs (a wrong archive named by DHT_FMU or
+# HT_FMU is refused by name, not by a missing variable minutes later).
+MODEL_NAMES = {"digital": "DigitalHydrostaticTransmission", "variable": "HydrostaticTransmission"}
+
+
 def fmu_path(kind, fmus=None):
+    unknown = set(fmus or {}) - set(FMUS)
+    if unknown:
+        raise FMUError(f"no kind of FMU {', '.join(sorted(unknown))} (the study runs {', '.join(FMUS)})")
     return pathlib.Path((fmus or {}).get(kind, FMUS[kind]))
+
+
+def check_fmu(kind, fmus=None):
+    """The FMU a run of `kind` takes, refused with the reason if it is not
+    there, not an FMU, or another model than that kind's."""
+    path = fmu_path(kind, fmus)
+    if not path.exists():
+        raise FMUError(f"{path} not found: build it with `cargo xtask fmu`, or name it with "
+                       f"{'DHT_FMU' if kind == 'digital' else 'HT_FMU'}")
+    try:
+        name = model_description(path).modelName
+    except Exception as e:
+        raise FMUError(f"{path} is not an FMU ({type(e).__name__}: {e})") from None
+    if name != MODEL_NAMES[kind]:
+        raise FMUError(f"{path} is the model {name}; the {kind} runs need {MODEL_NAMES[kind]}"
+                       f" ({'DHT_FMU' if kind == 'digital' else 'HT_FMU'})")
+    return path
+
+
+def check_overrides(case, kind, fmus=None):
+    """Refuse a parameter override that neither transmission FMU nor the
+    study has: `fmu_parameters` passes a run only the overrides its FMU
+    has (a sweep sets the digital pump's switching time for the variable
+    pump's runs too), so a misspelt name would otherwise be dropped in
+    every run without a word."""
+    known = set(losses.STUDY_PARAMETERS)
+    for other in FMUS:
+        try:
+            md = model_description(check_fmu(other, fmus))
+        except FMUError:
+            if other == kind:
+                raise
+            continue  # the other kind's FMU is not needed for this run
+        known |= {v.name for v in md.modelVariables if v.causality == "parameter"}
+    unknown = sorted(set(case.parameters) - known)
+    if unknown:
+        raise FMUError(f"{case.strategy}: no parameter {', '.join(map(repr, unknown))} in either transmission "
+                       "FMU or the study")
 
 
 def fmu_parameters(case, variables):
@@ -155,7 +201,8 @@ def run(case, fmus=None, keep_series=True):
     w_dem = cyc.speed(tgrid)
     load = cyc.load(tgrid)
 
-    path = fmu_path(ctrl.fmu, fmus)
+    check_overrides(case, ctrl.fmu, fmus)
+    path = check_fmu(ctrl.fmu, fmus)
     names = outputs(path)
     inst = Instance(path, name="study")
     f = inst.fmu

@@ -171,10 +171,11 @@ def main(argv=None):
 
     t0 = time.perf_counter()
     cycle = "short" if a.quick else "full"
-    missing = [str(p) for p in (runner.fmu_path(k) for k in runner.FMUS) if not p.exists()]
-    if missing:
-        print("missing FMU(s): " + ", ".join(missing) + " (build them with `cargo xtask fmu`, or name them "
-              "with DHT_FMU and HT_FMU)", file=sys.stderr)
+    try:
+        for k in runner.FMUS:
+            runner.check_fmu(k)
+    except runner.FMUError as e:
+        print(e, file=sys.stderr)
         return 2
     client = cluster = None
     if a.scheduler:

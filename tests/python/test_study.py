@@ -677,3 +677,46 @@ def test_the_study_and_the_drive_refuse_what_they_cannot_write_or_run_before_the
             drive.main(["--step", step])
         assert e.value.code == 2
         assert "--step must be between" in capsys.readouterr().err
+
+
+def test_the_study_refuses_a_wrong_fmu_and_a_misspelt_override_by_name(tmp_path, monkeypatch, capsys):
+    """The Drivetrain named where a transmission belongs, or a text file,
+    ended in a traceback about a missing variable or a bad zip; a misspelt
+    parameter override was dropped in every run without a word (each run
+    passes only the overrides its FMU has)."""
+    from study import runner, study
+    drivetrain = harness.ROOT / "fmu" / "Drivetrain.fmu"
+    text = tmp_path / "not.fmu"
+    text.write_text("not an archive")
+    for path, says in ((drivetrain, "is the model Drivetrain; the digital runs need DigitalHydrostaticTransmission"),
+                       (text, "is not an FMU"), (tmp_path / "none.fmu", "not found")):
+        with pytest.raises(runner.FMUError, match=re.escape(says)):
+            runner.run(runner.Case("a", "short"), {"digital": str(path)})
+        monkeypatch.setitem(runner.FMUS, "digital", path)
+        assert study.main(["--quick", "--out", str(tmp_path / "out")]) == 2
+        assert says in capsys.readouterr().err
+        monkeypatch.undo()
+    with pytest.raises(runner.FMUError, match="no kind of FMU digitl"):
+        runner.run(runner.Case("a", "short"), {"digitl": str(drivetrain)})
+    with pytest.raises(runner.FMUError, match="no parameter 'relief_presure'"):
+        runner.run(runner.Case("a", "short", parameters={"relief_presure": 1.6e7}))
+    # A name only the other transmission has is passed over, as before.
+    assert runner.run(runner.Case("c", "short", parameters={"switching_time_constant": 0.01}),
+                      keep_series=False).metrics["strategy"] == "c"
+
+
+@pytest.mark.parametrize("script,argv,says", [
+    ("reference.py", ["--rtol", "0"], "--rtol must be between 0 and 1"),
+    ("reference.py", ["--rtol", "2"], "--rtol must be between 0 and 1"),
+    ("reference.py", ["--convergence", "--only", "no_such"], "no_such"),
+    ("reference.py", ["--check", "--only", "startup"], "it takes no --only"),
+    ("drivetrain.py", ["--check", "--only", "ramp_flat"], "it takes no --only"),
+    ("drivetrain.py", ["--only", "no_such"], "unknown scenario 'no_such'"),
+])
+def test_the_reference_scripts_refuse_arguments_they_would_ignore(script, argv, says):
+    """--check ran every self-check whatever --only named; an unknown
+    --convergence name was a bare StopIteration; an rtol of 0 or 2 ran."""
+    import subprocess
+    r = subprocess.run([sys.executable, str(harness.ROOT / "tests" / "reference" / script), *argv],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and says in r.stdout + r.stderr, (r.returncode, r.stdout[-500:], r.stderr[-500:])
