@@ -756,6 +756,9 @@ def main():
             if n not in known:
                 raise SystemExit("unknown scenario %r (known: %s)" % (n, ", ".join(known)))
     if a.check:
+        if a.only:
+            # The self-checks are of the equations, not of scenarios.
+            ap.error("--check runs the self-checks of every model; it takes no --only")
         sys.exit(0 if check() else 1)
     if a.convergence:
         convergence(a.only)

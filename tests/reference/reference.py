@@ -1947,6 +1947,9 @@ def main():
     if a.rtol > 1e-10:
         print("note: rtol %g is looser than the 1e-10 the reference CSVs are made with" % a.rtol)
     if a.check:
+        if a.only:
+            # The self-checks are of the equations, not of scenarios.
+            ap.error("--check runs the self-checks of every model; it takes no --only")
         sys.exit(0 if check() else 1)
     if a.convergence:
         convergence(a.only or DEFAULT_CONVERGENCE)
