@@ -359,6 +359,36 @@ def test_flow_demand_is_feed_forward_plus_pi_on_the_speed_error():
     c.free()
 
 
+def test_each_gain_declares_the_unit_its_law_gives_it():
+    """Q* = k_v (v*/eta_v + K_p e + K_i integral of e) in m3/s with k_v in
+    m3/m makes K_p e a speed and K_i a rate: K_p is dimensionless, K_i in
+    1/s (they were declared 1/s and 1/s2); b = K_b e_b + K_bi integral of
+    e_b is dimensionless. Checked on the declared base units, and K_p
+    measured to act without a time factor at two sample periods."""
+    md = harness.model_description(MODEL.fmu)
+    base = {u.name: u.baseUnit for u in md.unitDefinitions}
+    dims = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+    def of(name):
+        b = base[VARS[name].unit]
+        return np.array([getattr(b, d, 0) or 0 for d in dims]) if b is not None else np.zeros(len(dims))
+
+    metre, second = np.eye(len(dims))[1], np.eye(len(dims))[2]
+    speed, distance = metre - second, metre
+    assert np.array_equal(of("speed_gain") + speed, speed)
+    assert np.array_equal(of("speed_integral_gain") + distance, speed)
+    assert np.array_equal(of("brake_gain") + speed, np.zeros(len(dims)))
+    assert np.array_equal(of("brake_integral_gain") + distance, np.zeros(len(dims)))
+    p = params()
+    for period in (0.01, 0.1):
+        q = []
+        for gain in (2.0, 3.0):
+            c = Controller(start=5.0, v0=1.0, sample_period=period, speed_gain=gain, speed_integral_gain=0.0)
+            q.append(c.out()["flow_demand"])
+            c.free()
+        assert q[1] - q[0] == pytest.approx(kv(p) * (p["cruise_speed"] - 1.0), rel=1e-9), period
+
+
 def test_anti_windup_holds_the_integral_at_the_limits():
     p = params()
     c = Controller()

@@ -126,8 +126,8 @@ CONTROLLER_PARAMETERS = {
     "gear_ratio": (25.0, "1"),
     "wheel_radius": (0.3, "m"),
     "volumetric_efficiency_estimate": (0.85, "1"),
-    "speed_gain": (2.0, "1/s"),
-    "speed_integral_gain": (4.0, "1/s2"),
+    "speed_gain": (2.0, "1"),
+    "speed_integral_gain": (4.0, "1/s"),
     "stop_speed": (0.05, "m/s"),
     "brake_release_delay": (0.3, "s"),
     "brake_margin": (0.1, "m/s"),
@@ -369,6 +369,15 @@ def test_outputs(ident, name):
     assert (v.causality, v.type, v.variability) == ("output", "Real", held)
     assert v.unit == OUTPUT_TABLES[ident][name]
     assert v.description
+
+
+@pytest.mark.parametrize("ident", [harness.DIGITAL, HST])
+def test_a_peak_declares_the_nominal_of_its_pressure(ident):
+    """A peak is its pressure's running maximum (up to 4.9e7 Pa in the
+    references): without a nominal of its own an importer would take 1."""
+    v = vars_of(harness.MODELS[ident])
+    for p in ("pump_pressure", "motor_pressure"):
+        assert float(v[p + "_peak"].nominal) == float(v[p].nominal) == 1e7
 
 
 @pytest.mark.parametrize("name", CONTROLLER_DISCRETE_OUTPUTS)
