@@ -683,7 +683,13 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     }
 
     /// The earliest switching inside an accepted attempt, as a fraction of
-    /// it and its indicator: an indicator now on the side its mode forbids.
+    /// it and its indicator: an indicator on the side its mode forbids at
+    /// the inner Lobatto nodes or the end. Watching the nodes too catches
+    /// an indicator that crosses and comes back within one step (a shaft
+    /// that slows through zero and is driven forwards again, both in a
+    /// step of a few milliseconds at a loose tolerance), which the ends
+    /// alone do not see; it is located between the last point where every
+    /// indicator was allowed and the first where one is not.
     #[inline(always)]
     fn first_crossing<S, const M: usize>(
         sys: &S,
@@ -694,8 +700,21 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
         let w = sys.watch();
-        let g1 = sys.indicators(s.t0 + a.h, &a.r.x);
-        if !(0..M).any(|k| w[k].sign() * g1[k] > 0.0) {
+        let forbidden = |g: &Vector<M>| (0..M).any(|k| w[k].sign() * g[k] > 0.0);
+        // The end first: a switching at the end is the usual case, and
+        // its check alone is the old cost of a step without one.
+        let mut at = (1.0, sys.indicators(s.t0 + a.h, &a.r.x));
+        let mut before = 0.0;
+        for (j, &node) in LOBATTO.iter().enumerate() {
+            let g = sys.indicators(s.t0 + node * a.h, &a.x_nodes[j]);
+            if forbidden(&g) {
+                at = (node, g);
+                break;
+            }
+            before = node;
+        }
+        let (th1, g1) = at;
+        if !forbidden(&g1) {
             return None;
         }
         let g0 = sys.indicators(s.t0, &s.x0);
@@ -710,12 +729,17 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             // set to 0, within the deadband) it is where the indicator
             // crosses to the forbidden side inside the step, if it first
             // leaves the boundary the other way.
-            let theta = if sign * g0[k] > DEADBAND {
+            let theta = if before == 0.0 && sign * g0[k] > DEADBAND {
                 0.0
             } else {
-                locate(|th| {
-                    sign * sys.indicators(s.t0 + th * a.h, &a.r.dense.x_at(&s.x0, &a.r.x, th))[k]
-                })
+                let span = th1 - before;
+                before
+                    + span
+                        * locate(|u| {
+                            let th = before + u * span;
+                            sign * sys
+                                .indicators(s.t0 + th * a.h, &a.r.dense.x_at(&s.x0, &a.r.x, th))[k]
+                        })
             };
             if first.is_none_or(|(th, _)| theta < th) {
                 first = Some((theta, k));
@@ -759,7 +783,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         let g = &mut self.quads[1 - self.quad_now];
         g[0] = s.f0q;
         for (j, &node) in LOBATTO.iter().enumerate() {
-            let (fx, fq) = sys.rhs(s.t0 + node * h, &a.r.dense.x_at(&s.x0, &a.r.x, node));
+            a.x_nodes[j] = a.r.dense.x_at(&s.x0, &a.r.x, node);
+            let (fx, fq) = sys.rhs(s.t0 + node * h, &a.x_nodes[j]);
             a.fx_nodes[j] = fx;
             g[j + 1] = fq;
         }
@@ -971,6 +996,9 @@ struct Trial<const N: usize, const Q: usize> {
     f1x: Vector<N>,
     f1q: Vector<Q>,
     fx_nodes: [Vector<N>; 3],
+    /// The continuous output at the inner Lobatto nodes, where the
+    /// indicators are watched as well as at the step's end.
+    x_nodes: [Vector<N>; 3],
 }
 
 /// Scratch: two integrators in the same state are equal whatever their
@@ -989,6 +1017,7 @@ impl<const N: usize, const Q: usize> Default for Trial<N, Q> {
             f1x: Vector::<N>::zeros(),
             f1q: Vector::<Q>::zeros(),
             fx_nodes: [Vector::<N>::zeros(); 3],
+            x_nodes: [Vector::<N>::zeros(); 3],
         }
     }
 }

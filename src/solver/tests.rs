@@ -639,6 +639,71 @@ fn the_earliest_of_two_crossings_in_one_step_comes_first() {
     assert!((q - (0.3 + 2.0 * 0.3 + 3.0 * 0.4)).abs() < 1e-12, "{q}");
 }
 
+/// x' = 2 (t - 1) from x(0) = 0.75, so x = (t - 1)^2 - 0.25, watched
+/// falling through 0 while `up`: it dips below 0 on (0.5, 1.5) and is
+/// back above it at both ends of a step from 0 to 2 (the integrator takes
+/// it whole: a quadratic is integrated exactly). Once passed, x is held.
+struct Dip {
+    up: bool,
+}
+
+impl HybridSystem<1, 0, 1> for Dip {
+    type Mode = bool;
+    fn mode(&self) -> bool {
+        self.up
+    }
+    fn rhs(&self, t: f64, _x: &Vector<1>) -> (Vector<1>, Vector<0>) {
+        let rate = if self.up { 2.0 * (t - 1.0) } else { 0.0 };
+        (Vector1::new(rate), Vector::<0>::zeros())
+    }
+    fn jacobian(&self, _t: f64, _x: &Vector<1>) -> Jacobian<1, 0> {
+        Jacobian {
+            fx_x: SMatrix::<f64, 1, 1>::zeros(),
+            fq_x: SMatrix::<f64, 0, 1>::zeros(),
+            fx_t: Vector1::new(if self.up { 2.0 } else { 0.0 }),
+            fq_t: Vector::<0>::zeros(),
+        }
+    }
+    fn indicators(&self, _t: f64, x: &Vector<1>) -> Vector<1> {
+        Vector1::new(if self.up { x[0] } else { 1.0 })
+    }
+    fn watch(&self) -> [Watch; 1] {
+        [Watch::Falling]
+    }
+    fn switch(&mut self, _k: usize, _t: f64, _x: &mut Vector<1>) {
+        self.up = false;
+    }
+}
+
+/// A crossing and its return inside one step are seen (at the step's
+/// inner nodes) and the first located: the ends alone, both above 0, saw
+/// nothing, and a shaft slowing through zero and driven on again in one
+/// step turned backwards in its forward mode.
+#[test]
+fn an_indicator_that_crosses_and_returns_within_one_step_switches() {
+    let mut sys = Dip { up: true };
+    let mut integ = Integrator::new(
+        1e-6,
+        Vector1::new(1e-6),
+        0.0,
+        Vector1::new(0.75),
+        Vector::<0>::zeros(),
+        true,
+    );
+    integ.h = 2.0;
+    let mut events = Vec::new();
+    integ
+        .advance_to(&mut sys, 2.0, |k, te| events.push((k, te)))
+        .unwrap();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert!((events[0].1 - 0.5).abs() < 1e-9, "{events:?}");
+    assert!(
+        integ.x[0].abs() < 1e-9,
+        "held at the crossing: {}",
+        integ.x[0]
+    );
+}
+
 /// x = -(u^2 - 1)^2 + u / 10 with u = t - 1.5, tracked for its maxima:
 /// over [0, 3] its continuous output (exact: x is a quartic) has two,
 /// near u = -1 (-0.1) and u = 1 (+0.1).

@@ -108,3 +108,56 @@ def test_the_logged_events_are_the_references(name):
         assert r["kind"].startswith(EVENT_KINDS[what]), (te, what, r)
         atol = next((a for (n, t), a in LOOSE_EVENTS.items() if n == name and abs(t - r["t"]) < 1e-4), 1e-7)
         assert abs(te - r["t"]) <= atol, (what, te, r)
+
+
+# A load step that slows the motor to rest at the default tolerance, all
+# loss models on (found in a random 1000 s duty cycle): the shaft's speed
+# crossed zero and came back within one integrator step of a few
+# milliseconds, so that neither end of the step saw the crossing. The
+# shaft then ran backwards for 2 ms in its forward mode, the Coulomb load
+# pushing it on, E_load falling, and ended 3.1e-3 rad/s off the run at
+# tolerance 1e-8. The same load step on the traditional FMU did the same.
+SLOW_TO_REST = {
+    harness.DIGITAL: ({"pump1_on": False, "pump2_on": False, "pump3_on": True, "pump4_on": False,
+                       "load_torque": 21.800173647934564, "valve_opening": 0.47525588532211466,
+                       "pump_speed": 182.79789006990575},
+                      {"pump1_on": True, "pump3_on": False, "load_torque": 54.51799345073755,
+                       "valve_opening": 0.8711189165378628, "pump_speed": 244.7429306798174}),
+    harness.HST: ({"displacement_command": 4 / 15, "load_torque": 20.0, "pump_speed": 245.0},
+                  {"load_torque": 85.0}),
+}
+SLOW_TO_REST_LOSSES = {harness.DIGITAL: {"pump_losses": True, "motor_losses": True, "drive_losses": True,
+                                         "inverter": True},
+                       harness.HST: {"motor_losses": True}}
+
+
+@pytest.mark.parametrize("ident", list(SLOW_TO_REST))
+def test_a_shaft_slowing_to_rest_within_one_step_does_not_turn_backwards(ident):
+    losses = SLOW_TO_REST_LOSSES[ident]
+    first, second = SLOW_TO_REST[ident]
+    fmu = harness.MODELS[ident].fmu
+
+    def run(tolerance, dt):
+        inst = harness.Instance(fmu)
+        inst.initialize(losses, first, tolerance=tolerance)
+        names = ["motor_speed", "E_load", "E_motor_friction"]
+        t, rows = 0.0, []
+        while t < 2.0 - 1e-9:
+            inst.fmu.doStep(t, 1e-3)
+            t += 1e-3
+        inst.set(second)
+        while t < 2.1 - 1e-9:
+            inst.fmu.doStep(t, dt)
+            t += dt
+            rows.append(inst.get(names))
+        inst.free()
+        return np.array(rows)
+
+    tight = run(1e-8, 1e-3)
+    for dt in (1e-3, 1e-4):
+        loose = run(1e-6, dt)
+        w, e_load, e_friction = loose.T
+        # d = q_s p_s >= 0 cannot drive the shaft backwards: it sticks.
+        assert w.min() >= 0.0, (dt, w.min())
+        assert np.diff(e_load).min() >= 0.0 and np.diff(e_friction).min() >= 0.0, dt
+        assert abs(w[-1] - tight[-1, 0]) < 1e-4 * 150.0, (dt, w[-1], tight[-1, 0])
