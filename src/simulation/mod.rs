@@ -227,8 +227,9 @@ where
         self.integrator.max_steps = self.model.max_internal_steps();
         self.integrator.reset(self.time, self.x, self.q, self.modes);
         // Make the modes consistent with the initial state before the first step.
+        // (Not events: the initial modes are part of the initial state.)
         self.integrator
-            .settle(&mut self.model)
+            .settle(&mut self.model, |_| ())
             .map_err(|e| Self::describe_failure(&e))?;
         self.x = self.integrator.x;
         self.modes = self.model.mode();
@@ -297,8 +298,15 @@ where
             .set_inputs(self.time, &self.pending.clone(), &self.rates);
         // A changed input can contradict a mode (a load step that frees a
         // stuck shaft): settle now, so outputs read before the next step
-        // see it. A failure here surfaces again at the next doStep.
-        if self.integrator.settle(&mut self.model).is_ok() {
+        // see it. A failure here surfaces again at the next doStep. Each
+        // switching is an event at the communication time, logged and
+        // counted with the next step's (`report_events`).
+        let (ahead, t) = (&mut self.ahead, self.time);
+        if self
+            .integrator
+            .settle(&mut self.model, |k| ahead.push(k, t))
+            .is_ok()
+        {
             self.x = self.integrator.x;
             self.modes = self.model.mode();
         }
@@ -323,8 +331,14 @@ where
     /// state's there.
     fn restart_here(&mut self, keep_peaks: bool) {
         self.sample_now();
-        // What the integrator located ahead under the old inputs is gone.
-        self.ahead = EventRecord::default();
+        // What the integrator located ahead under the old inputs is gone;
+        // what inputs switched here stands (the modes keep it).
+        let before = std::mem::take(&mut self.ahead);
+        for &(k, t) in before.first.iter().take(before.count) {
+            if t <= self.time {
+                self.ahead.push(k, t);
+            }
+        }
         let peaks = keep_peaks.then(|| self.integrator.peaks::<P, E>(self.time, &self.x));
         self.model.set_mode(self.modes);
         self.integrator.reset(self.time, self.x, self.q, self.modes);
@@ -664,6 +678,7 @@ where
         self.sample_now();
         self.integrator.mark_peaks(self.time, Some(self.x));
         self.events.count = 0;
+        let before = self.ahead;
         let ahead = &mut self.ahead;
         let r = self
             .integrator
@@ -692,7 +707,10 @@ where
                  project's repository)",
             ),
         };
-        // Keep the state at the communication point; start over from it.
+        // Keep the state at the communication point; start over from it,
+        // with what the inputs switched there and nothing the failed step
+        // located (not even at its start: its modes are undone).
+        self.ahead = before;
         self.restart_here(false);
         Err(StepFailure {
             kind: FailureKind::Integration,

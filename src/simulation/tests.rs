@@ -267,6 +267,40 @@ fn an_input_change_restarts_at_the_communication_point() {
 
 /// A doStep the integrator cannot finish keeps the state of the last
 /// communication point, even when nobody read it there.
+/// A load step that frees a stuck shaft switches it at the communication
+/// point: that is an event there, logged and counted with the step that
+/// starts there, even when the inputs are set again at the same point
+/// (with a read between, which applies the first). It was neither.
+#[test]
+fn a_switching_an_input_makes_is_reported_with_the_next_step() {
+    let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
+    set_reals(
+        &mut sim,
+        &[vr::PUMP_SPEED, vr::LOAD_TORQUE],
+        &[151.42476590302803, 200.0],
+    )
+    .unwrap();
+    sim.initialize().unwrap();
+    let mut t = 0.0;
+    for k in 0..300 {
+        t = k as f64 * 1e-3;
+        sim.do_step(t, 1e-3).unwrap();
+    }
+    t += 1e-3;
+    assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0, "held by 200 N.m");
+    let before = sim.reported;
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[20.0]).unwrap();
+    assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0);
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[25.0]).unwrap();
+    sim.do_step(t, 1e-3).unwrap();
+    let e = sim.events;
+    let logged = &e.first[..e.count.min(8)];
+    assert_eq!(logged.first(), Some(&(0, t)), "{logged:?}");
+    assert_eq!(logged.iter().filter(|&&(_, te)| te == t).count(), 1);
+    assert_eq!(sim.reported, before + e.count as u64);
+    assert!(read(&mut sim, vr::MOTOR_SPEED) > 0.0);
+}
+
 #[test]
 fn a_discarded_step_keeps_the_state_of_the_communication_point() {
     let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);

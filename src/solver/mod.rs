@@ -442,12 +442,17 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     }
 
     /// Switch every mode the state contradicts at the integrator's time,
-    /// until the modes agree with the state. Returns whether any switched.
-    pub fn settle<S, const M: usize>(&mut self, sys: &mut S) -> Result<bool, SolverError>
+    /// until the modes agree with the state, telling `on_switch` the
+    /// indicator of each switching. Returns whether any switched.
+    pub fn settle<S, const M: usize>(
+        &mut self,
+        sys: &mut S,
+        on_switch: impl FnMut(usize),
+    ) -> Result<bool, SolverError>
     where
         S: HybridSystem<N, Q, M, Mode = Mo>,
     {
-        self.settle_others(sys, None)
+        self.settle_others(sys, None, on_switch)
     }
 
     /// As `settle`, leaving alone the indicator `just` that was switched at
@@ -457,6 +462,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         &mut self,
         sys: &mut S,
         just: Option<usize>,
+        mut on_switch: impl FnMut(usize),
     ) -> Result<bool, SolverError>
     where
         S: HybridSystem<N, Q, M, Mode = Mo>,
@@ -474,6 +480,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             sys.switch(k, self.t, &mut self.x);
             self.f_valid = false;
             self.stats.events += 1;
+            on_switch(k);
             switched = true;
         }
         let g = sys.indicators(self.t, &self.x);
@@ -544,7 +551,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             self.f_valid = false;
             self.stats.events += 1;
             on_event(k, self.t);
-            if self.settle_others(sys, Some(k))? {
+            if self.settle_others(sys, Some(k), |_| ())? {
                 on_event(usize::MAX, self.t);
             }
             self.restart();

@@ -234,16 +234,17 @@ def test_the_wheels_stick_on_a_grade():
 def test_the_logged_events_are_the_references(name):
     """The switchings the FMU logs (debug, logEvents) and counts
     (solver_events) are those of the reference
-    (tests/reference/drivetrain_events.json: the located ones, not those an
-    input change or the initial state makes), to 1e-7 s at tolerance 1e-10,
-    in time order;
-    none logged that does not happen, and each logged by the doStep whose
-    step it falls in."""
+    (tests/reference/drivetrain_events.json: the located ones and those an
+    input change makes at its communication point, a brake released on a
+    grade, not those the initial state makes), to 1e-7 s at tolerance
+    1e-10, in time order; none logged that does not happen, and each logged
+    by the doStep whose step it falls in (an input's by the step that
+    starts there)."""
     import json
 
     events, count = harness.logged_events(harness.drivetrain_scenario(name), MODEL.fmu, tolerance=1e-10)
     every = json.loads((harness.REFERENCE / "drivetrain_events.json").read_text())[name]
-    ref = [e["t"] for e in every if e["cause"] == "event"]
+    ref = sorted(e["t"] for e in every if e["cause"] == "event" or (e["cause"] == "input" and e["t"] > 0.0))
     # The initial state's shaft torque sign (downhill_overrun: T_s = 0 at
     # the start) is settled in the first step, and logged there; others
     # the initialisation settles without a log line. So a switching logged

@@ -86,18 +86,20 @@ LOOSE_EVENTS = {("duty_cycle", 14.35353): 1e-5}
 
 @pytest.mark.parametrize("name", harness.scenario_names())
 def test_the_logged_events_are_the_references(name):
-    """The switchings the FMU logs and counts (solver_events) are those the
-    reference locates (tests/reference/events.json, cause "event": not the
-    input changes), of the same indicator, in time order, to 1e-7 s at
-    tolerance 1e-10, each logged by the doStep whose step it falls in; none
-    logged that does not happen."""
+    """The switchings the FMU logs and counts (solver_events) are those of
+    the reference (tests/reference/events.json): those it locates (cause
+    "event") and those an input change makes at its communication point
+    (cause "input": a load step that frees a stuck shaft), of the same
+    indicator, in time order, to 1e-7 s at tolerance 1e-10, each logged by
+    the doStep whose step it falls in (an input's by the step that starts
+    there); none logged that does not happen."""
     sc = harness.scenario(name)
     events, count = harness.logged_events(sc, harness.fmu_for(sc), tolerance=1e-10)
     # A switching the reference settles with the initial state (cause
     # "init") the FMU locates in its first step, at t = 0: the free shaft of
     # free_shaft_backwards breaks away at once as p_s rises from 0.
     ref = [e for e in json.loads((harness.REFERENCE / "events.json").read_text())[name]
-           if e["cause"] == "event" or (e["cause"] == "init" and e["t"] == 0.0)]
+           if e["cause"] in ("event", "input") or (e["cause"] == "init" and e["t"] == 0.0)]
     assert count == len(events)
     times = [e[0] for e in events]
     assert times == sorted(times), events
