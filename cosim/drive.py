@@ -258,17 +258,32 @@ def default_motor_inertia():
     return default_of("DigitalHydrostaticTransmission.fmu", "motor_inertia")
 
 
-def recommended_step(inertia, damping=None, stiffness=None):
+def load_inertia(drivetrain=None):
+    """The vehicle's inertia seen at the motor, J' = (J_w + m r^2) / i^2,
+    from the Drivetrain FMU's defaults and the parameters `drivetrain`
+    overrides (0.36 kg.m2 with the defaults)."""
+    p = {n: default_of("Drivetrain.fmu", n) for n in ("wheel_inertia", "vehicle_mass", "wheel_radius", "gear_ratio")}
+    p.update({n: float(v) for n, v in (drivetrain or {}).items() if n in p})
+    return (p["wheel_inertia"] + p["vehicle_mass"] * p["wheel_radius"] ** 2) / p["gear_ratio"] ** 2
+
+
+def recommended_step(inertia, damping=None, stiffness=None, load=None):
     """The largest communication step the README recommends for a motor
     inertia I on the drivetrain's shaft of damping c and stiffness k (the
-    Drivetrain FMU's defaults unless given): min(I / (2 c), 0.5 sqrt(I / k)),
+    Drivetrain FMU's defaults unless given) that drives a vehicle of
+    inertia J' at the motor (`load_inertia()` unless given):
+    min(I_e / (2 c), 0.5 sqrt(I_e / k)) with the two inertias' reduced
+    inertia I_e = I J' / (I + J'), whose mode on the shaft is the fastest:
     half a damper's time constant and half the inverse of the spring's
     frequency. Every master variant runs at it at the default inertia (the
     bisected limits lie above it) and at a quarter of it, and Gauss-Seidel
-    with extrapolation at a sixteenth (tests/python/test_coupling.py)."""
+    with extrapolation at a sixteenth, and with a vehicle as light as the
+    motor (tests/python/test_coupling.py)."""
     c = default_of("Drivetrain.fmu", "shaft_damping") if damping is None else damping
     k = default_of("Drivetrain.fmu", "shaft_stiffness") if stiffness is None else stiffness
-    return min(inertia / (2 * c) if c > 0 else math.inf, 0.5 * math.sqrt(inertia / k))
+    j = load_inertia() if load is None else load
+    i_e = inertia * j / (inertia + j)
+    return min(i_e / (2 * c) if c > 0 else math.inf, 0.5 * math.sqrt(i_e / k))
 
 
 def runs_to_the_end(step, method, ex, inertia, tolerance=1e-8):

@@ -198,6 +198,26 @@ def test_the_recommended_step_holds_for_a_smaller_motor_inertia(fraction):
         assert not drive.runs_to_the_end(1e-3, "gauss-seidel", True, inertia)
 
 
+def test_the_recommended_step_takes_the_vehicles_inertia_at_the_motor():
+    """The fastest mode is the motor's and the vehicle's inertias (J' =
+    (J_w + m r^2) / i^2 at the motor) on the shaft: their reduced inertia
+    I J' / (I + J') sets the step. With the defaults J' is 67 times I and
+    the step 1.33 ms; a 150 kg vehicle geared 40:1 (J' = 8.5e-3 kg.m2, as
+    light as the motor) needs 0.83 ms, which the motor's inertia alone
+    (1.35 ms) did not say."""
+    i0 = drive.default_motor_inertia()
+    assert drive.load_inertia() == pytest.approx(0.3632, rel=1e-3)
+    assert drive.recommended_step(i0) == pytest.approx(1.330e-3, rel=1e-3)
+    light = drive.load_inertia({"vehicle_mass": 150.0, "wheel_inertia": 0.1, "gear_ratio": 40.0})
+    assert light == pytest.approx(8.5e-3, rel=1e-9)
+    c, k = (drive.default_of("Drivetrain.fmu", n) for n in ("shaft_damping", "shaft_stiffness"))
+    i_e = i0 * light / (i0 + light)
+    assert drive.recommended_step(i0, load=light) == pytest.approx(min(i_e / (2 * c), 0.5 * math.sqrt(i_e / k)))
+    assert drive.recommended_step(i0, load=light) == pytest.approx(0.826e-3, rel=1e-3)
+    # The motor's inertia alone, as before.
+    assert min(i0 / (2 * c), 0.5 * math.sqrt(i0 / k)) == pytest.approx(1.35e-3, rel=1e-3)
+
+
 # Coupled in Model Exchange (cosim.me_master: both FMUs' states as one ODE,
 # no communication step) at the references' own tolerance, rtol 1e-10
 # (measured: 2.3e-10, 6.2e-9 and 4.2e-10 of range; docs/coupling.md).
