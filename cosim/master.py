@@ -35,13 +35,15 @@ are refused.
 `master_seconds` the rest of the run (the master's own work).
 """
 
+import math
+import numbers
 import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
-from .driver import Instance
+from .driver import Instance, model_description
 
 
 class MasterError(RuntimeError):
@@ -316,11 +318,6 @@ def check_setup(system, t_stop, step, start_time=0.0, schedule=None, record=None
     descriptions (connections, parameters, schedule, record). Run before
     any FMU is loaded, so that a typing mistake is one line, not a run of
     NaN arrays ended by `Result.failed`."""
-    import math
-    import numbers
-
-    from .driver import model_description
-
     for what, x in (("step", step), ("t_stop", t_stop), ("start_time", start_time)):
         if not isinstance(x, numbers.Real) or not math.isfinite(x):
             raise MasterError(f"{what} = {x!r}: a finite number of seconds, please")

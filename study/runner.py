@@ -32,15 +32,14 @@ from cosim.driver import FMUError, Instance, model_description
 from . import controllers, duty_cycle, losses
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# The model each kind of run needs, and the environment variable that may
+# name another archive of it (a wrong one is refused by name, not by a
+# missing variable minutes later).
+MODEL_NAMES = {"digital": "DigitalHydrostaticTransmission", "variable": "HydrostaticTransmission"}
+ENV_VARS = {"digital": "DHT_FMU", "variable": "HT_FMU"}
 # Absolute: the Dask workers may run from another directory.
-FMUS = {
-    "digital": pathlib.Path(
-        os.environ.get("DHT_FMU", ROOT / "fmu" / "DigitalHydrostaticTransmission.fmu")
-    ).resolve(),
-    "variable": pathlib.Path(
-        os.environ.get("HT_FMU", ROOT / "fmu" / "HydrostaticTransmission.fmu")
-    ).resolve(),
-}
+FMUS = {kind: pathlib.Path(os.environ.get(ENV_VARS[kind], ROOT / "fmu" / f"{name}.fmu")).resolve()
+        for kind, name in MODEL_NAMES.items()}
 
 # The energy terms of the hydraulic balance (docs/model.md §10) that are
 # losses, and those of the wire (pump shaft and electric drive).
@@ -89,11 +88,6 @@ class Case:
         return duty_cycle.get(self.cycle).scaled(self.speed_scale, self.load_scale, self.load_level)
 
 
-# The model each kind of run needs (a wrong archive named by DHT_FMU or
-# HT_FMU is refused by name, not by a missing variable minutes later).
-MODEL_NAMES = {"digital": "DigitalHydrostaticTransmission", "variable": "HydrostaticTransmission"}
-
-
 def fmu_path(kind, fmus=None):
     unknown = set(fmus or {}) - set(FMUS)
     if unknown:
@@ -106,15 +100,13 @@ def check_fmu(kind, fmus=None):
     there, not an FMU, or another model than that kind's."""
     path = fmu_path(kind, fmus)
     if not path.exists():
-        raise FMUError(f"{path} not found: build it with `cargo xtask fmu`, or name it with "
-                       f"{'DHT_FMU' if kind == 'digital' else 'HT_FMU'}")
+        raise FMUError(f"{path} not found: build it with `cargo xtask fmu`, or name it with {ENV_VARS[kind]}")
     try:
         name = model_description(path).modelName
     except Exception as e:
         raise FMUError(f"{path} is not an FMU ({type(e).__name__}: {e})") from None
     if name != MODEL_NAMES[kind]:
-        raise FMUError(f"{path} is the model {name}; the {kind} runs need {MODEL_NAMES[kind]}"
-                       f" ({'DHT_FMU' if kind == 'digital' else 'HT_FMU'})")
+        raise FMUError(f"{path} is the model {name}; the {kind} runs need {MODEL_NAMES[kind]} ({ENV_VARS[kind]})")
     return path
 
 

@@ -265,8 +265,6 @@ fn an_input_change_restarts_at_the_communication_point() {
     );
 }
 
-/// A doStep the integrator cannot finish keeps the state of the last
-/// communication point, even when nobody read it there.
 /// A load step that frees a stuck shaft switches it at the communication
 /// point: that is an event there, logged and counted with the step that
 /// starts there, even when the inputs are set again at the same point
@@ -301,6 +299,8 @@ fn a_switching_an_input_makes_is_reported_with_the_next_step() {
     assert!(read(&mut sim, vr::MOTOR_SPEED) > 0.0);
 }
 
+/// A doStep the integrator cannot finish keeps the state of the last
+/// communication point, even when nobody read it there.
 #[test]
 fn a_discarded_step_keeps_the_state_of_the_communication_point() {
     let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);

@@ -708,8 +708,9 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
     {
         let w = sys.watch();
         let forbidden = |g: &Vector<M>| (0..M).any(|k| w[k].sign() * g[k] > 0.0);
-        // The end first: a switching at the end is the usual case, and
-        // its check alone is the old cost of a step without one.
+        // The first of the nodes (in time order) and the end on a
+        // forbidden side bounds the earliest crossing; `before` is the last
+        // point before it, where every indicator is allowed.
         let mut at = (1.0, sys.indicators(s.t0 + a.h, &a.r.x));
         let mut before = 0.0;
         for (j, &node) in LOBATTO.iter().enumerate() {
@@ -724,7 +725,8 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
         if !forbidden(&g1) {
             return None;
         }
-        let g0 = sys.indicators(s.t0, &s.x0);
+        // The start matters only when the crossing may lie before the first node.
+        let g0 = (before == 0.0).then(|| sys.indicators(s.t0, &s.x0));
         let mut first: Option<(f64, usize)> = None;
         for k in 0..M {
             let sign = w[k].sign();
@@ -736,7 +738,7 @@ impl<const N: usize, const Q: usize, Mo: Copy> Integrator<N, Q, Mo> {
             // set to 0, within the deadband) it is where the indicator
             // crosses to the forbidden side inside the step, if it first
             // leaves the boundary the other way.
-            let theta = if before == 0.0 && sign * g0[k] > DEADBAND {
+            let theta = if g0.is_some_and(|g0| sign * g0[k] > DEADBAND) {
                 0.0
             } else {
                 let span = th1 - before;
