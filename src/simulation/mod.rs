@@ -678,7 +678,12 @@ where
         self.sample_now();
         self.integrator.mark_peaks(self.time, Some(self.x));
         self.events.count = 0;
-        let before = self.ahead;
+        // What inputs switched here leads the record (`apply_inputs`).
+        let now = self.time;
+        let switched_here = self.ahead.first[..self.ahead.count.min(self.ahead.first.len())]
+            .iter()
+            .take_while(|e| e.1 <= now)
+            .count();
         let ahead = &mut self.ahead;
         let r = self
             .integrator
@@ -710,7 +715,7 @@ where
         // Keep the state at the communication point; start over from it,
         // with what the inputs switched there and nothing the failed step
         // located (not even at its start: its modes are undone).
-        self.ahead = before;
+        self.ahead.count = switched_here;
         self.restart_here(false);
         Err(StepFailure {
             kind: FailureKind::Integration,

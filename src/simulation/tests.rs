@@ -299,6 +299,39 @@ fn a_switching_an_input_makes_is_reported_with_the_next_step() {
     assert!(read(&mut sim, vr::MOTOR_SPEED) > 0.0);
 }
 
+/// A step that fails after an input's switching keeps that switching, to
+/// be reported by the step that then succeeds, and nothing of what the
+/// failed step located.
+#[test]
+fn a_failed_step_keeps_the_switching_an_input_made() {
+    let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
+    set_reals(
+        &mut sim,
+        &[vr::PUMP_SPEED, vr::LOAD_TORQUE],
+        &[151.42476590302803, 200.0],
+    )
+    .unwrap();
+    set_integers(&mut sim, &[vr::MAX_INTERNAL_STEPS], &[20]).unwrap();
+    sim.initialize().unwrap();
+    let mut t = 0.0;
+    while t < 0.3 - 1e-9 {
+        sim.do_step(t, 1e-4).unwrap();
+        t += 1e-4;
+    }
+    assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0, "held by 200 N.m");
+    set_reals(&mut sim, &[vr::LOAD_TORQUE], &[20.0]).unwrap();
+    let f = sim.do_step(t, 0.5).unwrap_err();
+    assert_eq!(f.kind, FailureKind::Integration, "{}", f.reason);
+    sim.do_step(t, 1e-4).unwrap();
+    let e = sim.events;
+    let logged = &e.first[..e.count.min(8)];
+    assert_eq!(logged.first(), Some(&(0, t)), "{logged:?}");
+    assert!(
+        logged[1..].iter().all(|&(_, te)| te > t && te <= t + 1e-4),
+        "{logged:?}"
+    );
+}
+
 /// A doStep the integrator cannot finish keeps the state of the last
 /// communication point, even when nobody read it there.
 #[test]
