@@ -265,12 +265,10 @@ fn an_input_change_restarts_at_the_communication_point() {
     );
 }
 
-/// A load step that frees a stuck shaft switches it at the communication
-/// point: that is an event there, logged and counted with the step that
-/// starts there, even when the inputs are set again at the same point
-/// (with a read between, which applies the first). It was neither.
-#[test]
-fn a_switching_an_input_makes_is_reported_with_the_next_step() {
+/// The start-up's pumps against 200 N.m, which holds the shaft, for 0.3 s
+/// of 1 ms steps, with `budget` internal steps a doStep: the instance and
+/// its time.
+fn held_shaft(budget: Option<i32>) -> (Sim, f64) {
     let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
     set_reals(
         &mut sim,
@@ -278,14 +276,24 @@ fn a_switching_an_input_makes_is_reported_with_the_next_step() {
         &[151.42476590302803, 200.0],
     )
     .unwrap();
-    sim.initialize().unwrap();
-    let mut t = 0.0;
-    for k in 0..300 {
-        t = k as f64 * 1e-3;
-        sim.do_step(t, 1e-3).unwrap();
+    if let Some(n) = budget {
+        set_integers(&mut sim, &[vr::MAX_INTERNAL_STEPS], &[n]).unwrap();
     }
-    t += 1e-3;
+    sim.initialize().unwrap();
+    for k in 0..300 {
+        sim.do_step(k as f64 * 1e-3, 1e-3).unwrap();
+    }
     assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0, "held by 200 N.m");
+    (sim, 0.3)
+}
+
+/// A load step that frees a stuck shaft switches it at the communication
+/// point: that is an event there, logged and counted with the step that
+/// starts there, even when the inputs are set again at the same point
+/// (with a read between, which applies the first). It was neither.
+#[test]
+fn a_switching_an_input_makes_is_reported_with_the_next_step() {
+    let (mut sim, t) = held_shaft(None);
     let before = sim.reported;
     set_reals(&mut sim, &[vr::LOAD_TORQUE], &[20.0]).unwrap();
     assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0);
@@ -304,21 +312,7 @@ fn a_switching_an_input_makes_is_reported_with_the_next_step() {
 /// failed step located.
 #[test]
 fn a_failed_step_keeps_the_switching_an_input_made() {
-    let mut sim = Sim::new(DIGITAL, Interface::CoSimulation);
-    set_reals(
-        &mut sim,
-        &[vr::PUMP_SPEED, vr::LOAD_TORQUE],
-        &[151.42476590302803, 200.0],
-    )
-    .unwrap();
-    set_integers(&mut sim, &[vr::MAX_INTERNAL_STEPS], &[20]).unwrap();
-    sim.initialize().unwrap();
-    let mut t = 0.0;
-    while t < 0.3 - 1e-9 {
-        sim.do_step(t, 1e-4).unwrap();
-        t += 1e-4;
-    }
-    assert_eq!(read(&mut sim, vr::MOTOR_SPEED), 0.0, "held by 200 N.m");
+    let (mut sim, t) = held_shaft(Some(20));
     set_reals(&mut sim, &[vr::LOAD_TORQUE], &[20.0]).unwrap();
     let f = sim.do_step(t, 0.5).unwrap_err();
     assert_eq!(f.kind, FailureKind::Integration, "{}", f.reason);
