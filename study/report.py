@@ -483,9 +483,23 @@ def _sweep_trends(ok):
                    "pumps' viscous and constant friction and, for (d) and (e), the flow sent to tank, weigh less "
                    "as the useful power grows)")
         else:
-            peaks = _join(f"({s}) at {max(p, key=lambda x: x[1])[0]:g} N.m" for s, p in members if p)
-            why = (f", peaking ({peaks}): the losses that do not grow with the load weigh most at light loads, "
-                   "the leakage at heavy ones")
+            def peak(s, p):
+                at = max(p, key=lambda x: x[1])[0]
+                # The load of the best efficiency at each speed scale: say
+                # where it is not the top speed's.
+                best = {}
+                for m in ok:
+                    if m["strategy"] == s and m["speed_scale"] != v_top:
+                        b = best.get(m["speed_scale"])
+                        if b is None or m[EFFICIENCY] > b[1]:
+                            best[m["speed_scale"]] = (m["load_level"], m[EFFICIENCY])
+                other = sorted({L for L, _ in best.values() if L != at})
+                return f"({s}) at {at:g} N.m" + (
+                    f", at {_join(f'{L:g}' for L in other)} N.m at some lower speeds" if other else "")
+
+            peaks = "; ".join(peak(s, p) for s, p in members if p)
+            why = (f", peaking (at speeds x{v_top:g} unless said: {peaks}): the losses that do not grow with the "
+                   "load weigh most at light loads, the leakage at heavy ones")
         out.append(f"- For {names} the wire-to-load efficiency {words[tl]} with load{why} ({ranges}, speeds x{v_top:g}) and "
                    f"{words[ts]} with speed (at {L_mid:g} N.m).")
     return out
@@ -920,16 +934,25 @@ def mc_section(mc, md_vars, context):
     lines += ["", "Every pair on the cycle (the headline pairs and those against the open-centre baseline):", ""]
     lines.append(headline_table(mc["cycle"], analysis.PAIRS))
     lines.append("")
-    for (x, y), rows in mc["sensitivity"].items():
-        rows = [r for r in rows if r[0] not in losses.GEAR_FRICTION][:4]
-        if rows:
-            lines.append(f"- E_electric ({x}) − ({y}) depends most on " + _join(
-                f"`{n}` (rank correlation {rho:+.2f})" for n, rho, _ in rows) + ".")
     draws = next((d["n"] for d in mc["cycle"].values() if "n" in d), 0)
+    # Fisher's z: the 95 % half-width of a rank correlation near 0
+    noise = 1.96 / math.sqrt(draws - 3) if draws > 3 else math.inf
+    for (x, y), rows in mc["sensitivity"].items():
+        rows = [r for r in rows if r[0] not in losses.GEAR_FRICTION]
+        if rows:
+            named, rest = rows[:4], rows[4:]
+            line = f"- E_electric ({x}) − ({y}) depends most on " + _join(
+                f"`{n}` (rank correlation {rho:+.2f})" for n, rho, _ in named)
+            # The cut-off after the fourth is a rank too: say when the
+            # next one is within the noise of it.
+            if rest and abs(named[-1][1]) - abs(rest[0][1]) < noise:
+                line += (f"; the next, `{rest[0][0]}` ({rest[0][1]:+.2f}), is within the noise of the fourth, "
+                         "so the four are the largest only as a group")
+            lines.append(line + ".")
     if mc["sensitivity"] and draws > 3:
-        # Fisher's z: the 95 % half-width of a rank correlation near 0
-        lines.append(f"- With {draws} draws a rank correlation is known to about ±{1.96 / math.sqrt(draws - 3):.2f}, "
-                     "so coefficients closer than that are not ranked against each other.")
+        lines.append(f"- With {draws} draws a rank correlation is known to about ±{noise:.2f}, "
+                     "so coefficients closer than that are not ranked against each other (the order within each "
+                     "list above is the draws', not a finding).")
     return "\n".join(lines)
 
 
@@ -1130,14 +1153,16 @@ def alternatives_section(rows):
     for r in rows:
         lines.append(f"| {r['label']} | {r['a-c'] * KJ:+.1f} | {100 * r['a-c'] / r['c']:+.1f} % "
                      f"| {r['b-c'] * KJ:+.1f} | {100 * r['b-c'] / r['c']:+.1f} % |")
-    diffs = [r[k] for r in rows for k in ("a-c", "b-c")]
-    lo, hi = min(diffs), max(diffs)
-    sign = ("the digital pump takes more from the wire in every row" if lo > 0 else
-            "the digital pump takes less from the wire in every row" if hi < 0 else
-            "the sign of the difference changes between rows")
-    lines += ["", f"So {sign}, but its size, {lo * KJ:+.1f} to {hi * KJ:+.1f} kJ, rests on these assumptions "
-              "as much as on the coefficients the Monte Carlo draws: the 90 % intervals above hold for the "
-              "defaults' relations only."]
+    def range_of(k):
+        v = [r[k] for r in rows]
+        lo, hi = min(v), max(v)
+        sign = ("positive in every row" if lo > 0 else "negative in every row" if hi < 0 else
+                f"of either sign ({sum(1 for x in v if x < 0)} of {len(v)} rows negative)")
+        return f"{lo * KJ:+.1f} to {hi * KJ:+.1f} kJ, {sign}"
+
+    lines += ["", f"So (a) − (c) ranges over {range_of('a-c')}, and (b) − (c) over {range_of('b-c')}: their "
+              "size rests on these assumptions as much as on the coefficients the Monte Carlo draws, and the "
+              "90 % intervals above hold for the defaults' relations only."]
     return "\n".join(lines)
 
 
@@ -1223,10 +1248,11 @@ def write(path, M, sweep, figures, context, paper=None, mc=None, md_vars=None, s
         "the distribution valve opened to pass it at the margin, the four pumps' slip as the pump line's leakage), "
         "and the runner adds the bypassed flow at the pump pressure (never below the margin), the four pumps' "
         "friction at 50 Hz and the electric motor's loss from the FMU's outputs with the formulas of docs/model.md "
-        "§9.2 and §9.6. The valve's opening uses the nominal leakage, so in a draw whose slip is not the nominal "
-        "one the margin actually held drifts (about 9 bar at slip +30 %, 11 bar at −30 %), which a real "
-        "compensator would not do; that moves (e)'s E_electric by about ∓10 kJ, small beside what the others "
-        "save against it.",
+        "§9.2 and §9.6. The valve's opening uses the nominal leakage (slip times displacement over viscosity), so "
+        "in a draw whose slip or viscosity is not the nominal one the margin actually held drifts (about 9 bar at "
+        "slip +30 %, 11 bar at −30 %; 9.3 and 10.7 bar at the viscosity range's ends, 8.4 to 11.8 bar at its "
+        "corners), which a real compensator would not do; at about 7 kJ a bar that moves (e)'s E_electric by up to "
+        "about ±12 kJ, small beside what the others save against it.",
         "",
         "## Results over the cycle (nominal coefficients)",
         "",
