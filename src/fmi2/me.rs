@@ -132,11 +132,12 @@ pub unsafe extern "C" fn fmi2SetContinuousStates(
 unsafe fn me_get(
     c: fmi2Component,
     name: &str,
+    op: Op,
     p: *mut fmi2Real,
     n: usize,
     f: impl FnOnce(&mut Instance, &mut [f64]) -> Result<(), String>,
 ) -> fmi2Status {
-    call(c, name, Op::GetModelExchangeValues, |inst| {
+    call(c, name, op, |inst| {
         let Some(out) = slice_mut(p, n) else {
             return null_array(inst, name);
         };
@@ -151,9 +152,14 @@ pub unsafe extern "C" fn fmi2GetDerivatives(
     x: *mut fmi2Real,
     nx: usize,
 ) -> fmi2Status {
-    me_get(c, "fmi2GetDerivatives", x, nx, |i, o| {
-        i.component.derivatives(o)
-    })
+    me_get(
+        c,
+        "fmi2GetDerivatives",
+        Op::GetModelExchangeValues,
+        x,
+        nx,
+        |i, o| i.component.derivatives(o),
+    )
 }
 
 #[no_mangle]
@@ -162,9 +168,14 @@ pub unsafe extern "C" fn fmi2GetEventIndicators(
     x: *mut fmi2Real,
     nx: usize,
 ) -> fmi2Status {
-    me_get(c, "fmi2GetEventIndicators", x, nx, |i, o| {
-        i.component.event_indicators(o)
-    })
+    me_get(
+        c,
+        "fmi2GetEventIndicators",
+        Op::GetModelExchangeValues,
+        x,
+        nx,
+        |i, o| i.component.event_indicators(o),
+    )
 }
 
 #[no_mangle]
@@ -173,9 +184,14 @@ pub unsafe extern "C" fn fmi2GetContinuousStates(
     x: *mut fmi2Real,
     nx: usize,
 ) -> fmi2Status {
-    me_get(c, "fmi2GetContinuousStates", x, nx, |i, o| {
-        i.component.continuous_states(o)
-    })
+    me_get(
+        c,
+        "fmi2GetContinuousStates",
+        Op::GetModelExchangeValues,
+        x,
+        nx,
+        |i, o| i.component.continuous_states(o),
+    )
 }
 
 #[no_mangle]
@@ -184,7 +200,12 @@ pub unsafe extern "C" fn fmi2GetNominalsOfContinuousStates(
     x: *mut fmi2Real,
     nx: usize,
 ) -> fmi2Status {
-    me_get(c, "fmi2GetNominalsOfContinuousStates", x, nx, |i, o| {
-        i.component.nominals(o)
-    })
+    me_get(
+        c,
+        "fmi2GetNominalsOfContinuousStates",
+        Op::GetNominals,
+        x,
+        nx,
+        |i, o| i.component.nominals(o),
+    )
 }

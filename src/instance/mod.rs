@@ -87,6 +87,9 @@ pub enum Op {
     SetTime,
     SetContinuousStates,
     GetModelExchangeValues,
+    /// The states' nominals: constants of the model, so also readable
+    /// before initialisation, where an importer sets its tolerances.
+    GetNominals,
 }
 
 impl Op {
@@ -116,6 +119,7 @@ impl Op {
             Op::CompletedIntegratorStep | Op::SetContinuousStates => CT_MODE,
             Op::SetTime => ME_RUNNING,
             Op::GetModelExchangeValues => ME_READABLE,
+            Op::GetNominals => ME_READABLE | Mode::Instantiated as u32,
         }
     }
 
@@ -133,7 +137,8 @@ impl Op {
             | Op::CompletedIntegratorStep
             | Op::SetTime
             | Op::SetContinuousStates
-            | Op::GetModelExchangeValues => Some(Interface::ModelExchange),
+            | Op::GetModelExchangeValues
+            | Op::GetNominals => Some(Interface::ModelExchange),
             _ => None,
         }
     }

@@ -212,7 +212,12 @@ def test_a_non_finite_output_is_refused_by_name(me_model):
 def test_the_states_nominals_are_declared_in_the_model_description(me_model):
     """Importers that scale their tolerances from modelDescription.xml
     (the nominal of each state, here through its declared type) get what
-    fmi2GetNominalsOfContinuousStates gives: 1e7 Pa, not 1, for a pressure."""
+    fmi2GetNominalsOfContinuousStates gives: 1e7 Pa, not 1, for a pressure.
+    FMI 2.0 allows the call from instantiation on (an importer sets its
+    tolerances before initialising); it was refused there."""
+    fresh = ME(me_model)  # instantiated: no set-up, no initialisation
+    before = list(get_nominals(fresh.fmu))
+    fresh.fmu.freeInstance()
     m = started_me(me_model)
     declared = {}
     for v in m.md.modelVariables:
@@ -221,7 +226,7 @@ def test_the_states_nominals_are_declared_in_the_model_description(me_model):
             declared[v.name] = float(n)
     missing = [s for s in m.states if s not in declared]
     assert not missing, f"states without a declared nominal: {missing}"
-    assert list(get_nominals(m.fmu)) == [declared[s] for s in m.states]
+    assert list(get_nominals(m.fmu)) == [declared[s] for s in m.states] == before
     if me_model.kind == "transmission":
         assert declared["pump_pressure"] == 1e7 and declared["E_makeup"] == 1.0
     m.fmu.terminate()
